@@ -1,0 +1,43 @@
+cmake_minimum_required(VERSION 3.18)
+project(spacequant LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(Torch REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(nlohmann_json REQUIRED)
+find_package(cxxopts REQUIRED)
+find_package(Threads REQUIRED)
+
+# One library holds all the work; the CLI and the tests only link it.
+file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp)
+add_library(spacequant STATIC ${SPACEQUANT_SOURCES})
+target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(spacequant PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
+                      nlohmann_json::nlohmann_json Threads::Threads)
+target_include_directories(spacequant PUBLIC ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
+target_compile_options(spacequant PUBLIC -Wall -Wno-unused-parameter)
+# libtorch headers dominate compile time: precompile them once.
+target_precompile_headers(spacequant PRIVATE <torch/torch.h>)
+
+file(GLOB CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tools/*.cpp)
+add_executable(spacequant_cli ${CLI_SOURCES})
+set_target_properties(spacequant_cli PROPERTIES OUTPUT_NAME spacequant
+                      RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+target_link_libraries(spacequant_cli PRIVATE spacequant cxxopts::cxxopts)
+target_precompile_headers(spacequant_cli REUSE_FROM spacequant)
+
+include(CTest)
+if(BUILD_TESTING)
+  add_subdirectory(tests)
+endif()

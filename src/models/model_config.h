@@ -1,0 +1,20 @@
+// Hyper-parameters that define a Mobile-URSONet; stored in every checkpoint.
+#pragma once
+
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+
+namespace sq {
+
+struct ModelConfig {
+  double width_mult = 1.0;  // torchvision's width_mult (channels rounded to multiples of 8)
+  int ori_bins = 16;        // N: the orientation head has N^3 outputs
+  int image_h = 240;        // input size the model was trained at
+  int image_w = 240;
+  double dropout = 0.2;     // before the orientation head's Linear
+};
+
+nlohmann::json model_config_to_json(const ModelConfig& c);
+ModelConfig model_config_from_json(const nlohmann::json& j, const std::string& where);
+
+}  // namespace sq

@@ -1,0 +1,24 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable per source folder (tests/<folder>/*.cpp mirrors src/<folder>).
+set(SPACEQUANT_CLI $<TARGET_FILE:spacequant_cli>)
+file(GLOB TEST_FOLDERS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(folder ${TEST_FOLDERS})
+  if(IS_DIRECTORY ${folder})
+    get_filename_component(name ${folder} NAME)
+    file(GLOB test_sources CONFIGURE_DEPENDS ${folder}/*.cpp)
+    if(test_sources)
+      add_executable(test_${name} ${test_sources})
+      target_link_libraries(test_${name} PRIVATE spacequant GTest::gtest GTest::gmock GTest::gtest_main)
+      target_precompile_headers(test_${name} REUSE_FROM spacequant)
+      target_compile_definitions(test_${name} PRIVATE
+        SPACEQUANT_CLI_PATH="$<TARGET_FILE:spacequant_cli>"
+        SPACEQUANT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+        SPACEQUANT_PYTHON="/usr/bin/python3")
+      add_dependencies(test_${name} spacequant_cli)
+      gtest_discover_tests(test_${name} DISCOVERY_MODE PRE_TEST
+                           PROPERTIES LABELS ${name} TIMEOUT 900)
+    endif()
+  endif()
+endforeach()

@@ -1,0 +1,16 @@
+// Sub-commands of the one CLI. Each lives in tools/cmd_<name>.cpp, parses its own
+// options with cxxopts and calls the library; none does work of its own.
+#pragma once
+
+namespace sq::cli {
+
+// argv[0] is the sub-command name. Return the process exit status.
+int synth(int argc, char** argv);
+int info(int argc, char** argv);
+int import_weights(int argc, char** argv);
+int train(int argc, char** argv);
+int eval(int argc, char** argv);
+int predict(int argc, char** argv);
+int score(int argc, char** argv);
+
+}  // namespace sq::cli

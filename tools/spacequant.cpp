@@ -1,0 +1,56 @@
+// spacequant <command> [options]: dispatches to tools/cmd_<command>.cpp.
+#include <cxxopts.hpp>
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <string>
+
+#include "commands.h"
+#include "util/error.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  int (*run)(int, char**);
+  const char* help;
+};
+
+const Command kCommands[] = {
+    {"synth", sq::cli::synth, "render a synthetic SPEED-layout dataset"},
+    {"info", sq::cli::info, "print the layer table"},
+    {"import", sq::cli::import_weights, "convert a PyTorch state dict into a checkpoint"},
+    {"train", sq::cli::train, "train Mobile-URSONet (Float32)"},
+    {"eval", sq::cli::eval, "evaluate a checkpoint (ESA metrics)"},
+    {"predict", sq::cli::predict, "write a Kelvins submission CSV"},
+    {"score", sq::cli::score, "score a submission CSV against labels"},
+};
+
+void usage() {
+  std::fprintf(stderr, "usage: spacequant <command> [options]   (spacequant <command> --help)\n\ncommands:\n");
+  for (const auto& c : kCommands) std::fprintf(stderr, "  %-10s %s\n", c.name, c.help);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
+    usage();
+    return argc < 2 ? 2 : 0;
+  }
+  for (const auto& c : kCommands) {
+    if (std::strcmp(argv[1], c.name) != 0) continue;
+    try {
+      return c.run(argc - 1, argv + 1);
+    } catch (const cxxopts::exceptions::exception& e) {
+      std::fprintf(stderr, "spacequant %s: %s (see spacequant %s --help)\n", c.name, e.what(), c.name);
+      return 2;
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "spacequant %s: error: %s\n", c.name, e.what());
+      return 1;
+    }
+  }
+  std::fprintf(stderr, "spacequant: unknown command '%s'\n", argv[1]);
+  usage();
+  return 2;
+}
