@@ -1,2 +1,38 @@
 #!/usr/bin/env bash
-echo "demo: not yet wired (see README)"
+# The main job on a small synthetic dataset, end to end: install, build, render a
+# SPEED-layout dataset, train a Float32 Mobile-URSONet, evaluate it against the
+# constant predictor, write a Kelvins submission. About ten minutes on 2 cores.
+# Knobs (environment): OUT (default demo-out), COUNT, EPOCHS, IMAGE_SIZE, THREADS.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-demo-out}
+COUNT=${COUNT:-2000}
+EPOCHS=${EPOCHS:-12}
+IMAGE_SIZE=${IMAGE_SIZE:-128x128}
+BATCH=${BATCH:-16}
+THREADS=${THREADS:-0}
+
+scripts/setup-deps.sh
+scripts/build.sh --target spacequant_cli
+SQ=${BUILD_DIR:-build}/spacequant
+
+mkdir -p "$OUT"
+start=$(date +%s)
+echo "== 1/4 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
+"$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
+  --distance 4,12 --orientation-spread 60 --seed 7 --force
+echo "== 2/4 train Float32 Mobile-URSONet: $EPOCHS epochs at $IMAGE_SIZE"
+"$SQ" train --data "$OUT/data" --out "$OUT/run" --epochs "$EPOCHS" --batch "$BATCH" --image-size "$IMAGE_SIZE" \
+  --ori-bins 8 --milestones 0.6,0.85 --threads "$THREADS" --force
+echo "== 3/4 evaluate best.pt on the validation split, next to the constant predictor"
+"$SQ" eval --data "$OUT/data" --checkpoint "$OUT/run/best.pt" --baseline --json "$OUT/eval.json" --threads "$THREADS"
+echo "== 4/4 Kelvins submission for the test split, and its score"
+"$SQ" predict --data "$OUT/data" --checkpoint "$OUT/run/best.pt" --split test --out "$OUT/submission.csv" \
+  --threads "$THREADS" >/dev/null
+"$SQ" score --pred "$OUT/submission.csv" --labels "$OUT/data/test.json" --json "$OUT/test_score.json"
+echo
+echo "demo finished in $(( $(date +%s) - start )) s. Results:"
+echo "  $OUT/run/metrics.csv     per-epoch loss and validation metrics"
+echo "  $OUT/run/best.pt         best checkpoint (by validation ESA)"
+echo "  $OUT/eval.json           validation metrics vs the constant predictor"
+echo "  $OUT/submission.csv      Kelvins submission for the test split ($OUT/test_score.json)"

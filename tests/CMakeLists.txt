@@ -12,11 +12,11 @@ foreach(folder ${TEST_FOLDERS})
       add_executable(test_${name} ${test_sources})
       target_link_libraries(test_${name} PRIVATE spacequant GTest::gtest GTest::gmock GTest::gtest_main)
       target_precompile_headers(test_${name} REUSE_FROM spacequant)
+      add_dependencies(test_${name} spacequant_cli)  # CLI end-to-end tests run the binary
       target_compile_definitions(test_${name} PRIVATE
         SPACEQUANT_CLI_PATH="$<TARGET_FILE:spacequant_cli>"
         SPACEQUANT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
         SPACEQUANT_PYTHON="/usr/bin/python3")
-      add_dependencies(test_${name} spacequant_cli)
       gtest_discover_tests(test_${name} DISCOVERY_MODE PRE_TEST
                            PROPERTIES LABELS ${name} TIMEOUT 900)
     endif()

@@ -1,8 +1,54 @@
+// spacequant info: the layer table of Mobile-URSONet's backbone (SPEC section 3).
+#include <cxxopts.hpp>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
 #include "commands.h"
+#include "data/preprocess.h"
+#include "models/layer_table.h"
 #include "util/error.h"
 
 namespace sq::cli {
 
-int info(int argc, char** argv) { SQ_FAIL("'info' is not implemented yet"); }
+int info(int argc, char** argv) {
+  cxxopts::Options opts("spacequant info", "Print the 52 convolutions of the backbone: name, role, "
+                                           "shapes, output size, parameters, MACs and bits.");
+  opts.add_options()
+      ("bits", "bit-width config: 'float' (quantized configs come with QAT)",
+       cxxopts::value<std::string>()->default_value("float"))
+      ("image-size", "input size HxW", cxxopts::value<std::string>()->default_value("240x240"))
+      ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
+      ("ori-bins", "orientation bins per axis (N^3 head outputs)",
+       cxxopts::value<int>()->default_value("16"))
+      ("json", "print JSON instead of a table")
+      ("h,help", "show this help");
+  const auto args = opts.parse(argc, argv);
+  if (args.count("help")) {
+    std::cout << opts.help() << "\n";
+    return 0;
+  }
+
+  ModelConfig config;
+  const ImageSize size = parse_image_size(args["image-size"].as<std::string>());
+  config.image_h = size.h;
+  config.image_w = size.w;
+  config.width_mult = args["width-mult"].as<double>();
+  config.ori_bins = args["ori-bins"].as<int>();
+  validate_model_config(config, "spacequant info");
+
+  const std::string bits = args["bits"].as<std::string>();
+  SQ_CHECK(bits == "float", "--bits '" << bits << "' is not supported yet: only 'float' (Float32) is");
+  const LayerTable::BitsFn float_bits = [](const LayerInfo&) { return std::pair<int, int>(32, 32); };
+
+  const LayerTable table = LayerTable::build(config);
+  if (args.count("json")) {
+    std::cout << table.to_json(float_bits).dump(2) << "\n";
+  } else {
+    std::cout << "Mobile-URSONet backbone, width " << config.width_mult << ", input "
+              << config.image_h << "x" << config.image_w << ", bits " << bits << "\n"
+              << table.to_text(float_bits);
+  }
+  return 0;
+}
 
 }  // namespace sq::cli

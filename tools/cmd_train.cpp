@@ -1,8 +1,77 @@
+#include <cstdio>
+
+#include "cli_common.h"
 #include "commands.h"
-#include "util/error.h"
+#include "data/preprocess.h"
+#include "train/trainer.h"
+#include "util/progress.h"
 
 namespace sq::cli {
 
-int train(int argc, char** argv) { SQ_FAIL("'train' is not implemented yet"); }
+int train(int argc, char** argv) {
+  TrainConfig d;
+  cxxopts::Options o("spacequant train", "Train Mobile-URSONet (Float32) into a run directory.");
+  o.add_options()
+    ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
+    ("out", "run directory", cxxopts::value<std::string>())
+    ("bits", "bit-width config (only 'float' until QAT lands)", cxxopts::value<std::string>()->default_value("float"))
+    ("init", "start from this checkpoint", cxxopts::value<std::string>()->default_value(""))
+    ("epochs", "epochs", cxxopts::value<int>()->default_value(std::to_string(d.epochs)))
+    ("batch", "batch size", cxxopts::value<int>()->default_value(std::to_string(d.batch)))
+    ("lr", "initial learning rate", cxxopts::value<double>()->default_value("0.01"))
+    ("momentum", "SGD momentum", cxxopts::value<double>()->default_value("0.9"))
+    ("weight-decay", "SGD weight decay", cxxopts::value<double>()->default_value("4e-5"))
+    ("milestones", "MultiStepLR milestones: fractions of the epochs (<1) or epoch numbers",
+     cxxopts::value<std::string>()->default_value("0.5,0.75"))
+    ("gamma", "MultiStepLR factor", cxxopts::value<double>()->default_value("0.1"))
+    ("image-size", "network input HxW", cxxopts::value<std::string>()->default_value("240x240"))
+    ("ori-bins", "orientation bins per axis N (N^3 outputs)", cxxopts::value<int>()->default_value("16"))
+    ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
+    ("seed", "seed of split, init, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
+    ("no-augment", "disable training augmentation")
+    ("resume", "continue the run in --out from last.pt")
+    ("stop-after", "stop after this many epochs in total (resume later)", cxxopts::value<int>()->default_value("0"))
+    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"))
+    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
+    ("force", "overwrite a non-empty run directory");
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  require(r, "out");
+  SQ_CHECK(r["bits"].as<std::string>() == "float",
+           "--bits '" << r["bits"].as<std::string>() << "': only 'float' is available in this version");
+  TrainConfig c;
+  c.out = r["out"].as<std::string>();
+  c.resume = r.count("resume") > 0;
+  if (!c.resume) require(r, "data");
+  if (r.count("data")) c.data = r["data"].as<std::string>();
+  c.init = r["init"].as<std::string>();
+  c.epochs = r["epochs"].as<int>();
+  c.batch = r["batch"].as<int>();
+  c.lr = r["lr"].as<double>();
+  c.momentum = r["momentum"].as<double>();
+  c.weight_decay = r["weight-decay"].as<double>();
+  c.milestones = parse_number_list("milestones", r["milestones"].as<std::string>());
+  c.gamma = r["gamma"].as<double>();
+  const ImageSize size = parse_image_size(r["image-size"].as<std::string>());
+  c.model.image_h = size.h;
+  c.model.image_w = size.w;
+  c.model.ori_bins = r["ori-bins"].as<int>();
+  c.model.width_mult = r["width-mult"].as<double>();
+  c.seed = r["seed"].as<uint64_t>();
+  c.augment = r.count("no-augment") == 0;
+  c.stop_after = r["stop-after"].as<int>();
+  c.device = r["device"].as<std::string>();
+  c.threads = r["threads"].as<int>();
+  c.workers = r["workers"].as<int>();
+  c.force = r.count("force") > 0;
+
+  TrainResult res = sq::train(c);
+  if (!res.history.empty()) {
+    std::printf("best epoch %d: val ESA %.4f, e_q %.2f deg, e_t %.3f m  (run directory: %s)\n", res.best_epoch,
+                res.best.esa_score, res.best.e_q_deg, res.best.e_t_m, c.out.c_str());
+  }
+  return 0;
+}
 
 }  // namespace sq::cli

@@ -12,5 +12,6 @@ int train(int argc, char** argv);
 int eval(int argc, char** argv);
 int predict(int argc, char** argv);
 int score(int argc, char** argv);
+int bench(int argc, char** argv);
 
 }  // namespace sq::cli

@@ -24,6 +24,7 @@ const Command kCommands[] = {
     {"eval", sq::cli::eval, "evaluate a checkpoint (ESA metrics)"},
     {"predict", sq::cli::predict, "write a Kelvins submission CSV"},
     {"score", sq::cli::score, "score a submission CSV against labels"},
+    {"bench", sq::cli::bench, "benchmarks: train-step, infer, loader (JSON)"},
 };
 
 void usage() {

@@ -24,7 +24,8 @@ struct LayerInfo {
   int block = 0;  // features.<block>: 0 first conv, 1..17 inverted residuals, 18 last conv
   int cin = 0, cout = 0, k = 1, stride = 1, groups = 1;
   int in_h = 0, in_w = 0, out_h = 0, out_w = 0;
-  int64_t params = 0;  // conv weights + batch-norm affine (sums to torchvision's features)
+  int64_t params = 0;     // conv weights: what is quantized and stored on the FPGA
+  int64_t bn_params = 0;  // batch-norm gamma + beta (folded into thresholds at export)
   int64_t macs = 0;    // cout * cin/groups * k^2 * out_h * out_w
   bool residual_out = false;  // a project conv whose output is added to its block input
 };
@@ -37,6 +38,7 @@ class LayerTable {
   // By state-dict name ("features.0.0") or by index as text ("7"); throws naming the
   // key and what is allowed when not found.
   const LayerInfo& find(const std::string& key) const;
+  // Whole backbone: conv weights + batch-norm affine (= torchvision features, 2,223,872).
   int64_t total_params() const;
   int64_t total_macs() const;
   int feature_channels() const;  // channels of the backbone output (1280 at width 1.0)

@@ -15,6 +15,10 @@ struct ModelConfig {
 };
 
 nlohmann::json model_config_to_json(const ModelConfig& c);
+// Keys as the struct's fields; a missing key keeps its default, an unknown key or a
+// value out of range is an error naming `where` (e.g. the checkpoint file) and the key.
 ModelConfig model_config_from_json(const nlohmann::json& j, const std::string& where);
+// Throws naming `where` and the field when a value is out of range.
+void validate_model_config(const ModelConfig& c, const std::string& where);
 
 }  // namespace sq

@@ -33,4 +33,7 @@ struct LoadReport {
 LoadReport load_state_dict(torch::nn::Module& module, const StateDict& sd, bool partial,
                            const std::string& source);
 
+// Throws naming the first unexpected, then the first missing keys of a load, if any.
+void require_complete(const LoadReport& report, const std::string& source);
+
 }  // namespace sq

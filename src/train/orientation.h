@@ -25,18 +25,23 @@ class OrientationBins {
   const torch::Tensor& quaternions() const { return quats_; }  // [K, 4] float64, scalar first
   const torch::Tensor& mask() const { return mask_; }          // [K] bool, true = usable
   int64_t redundant_count() const;
+  const torch::Tensor& usable_indices() const { return usable_; }  // [K - redundant] int64
 
-  // q: [B, 4] scalar first (any float dtype) -> [B, K] float32 soft labels.
+  // q: [B, 4] scalar first (any float dtype, normalized here) -> [B, K] float32 soft
+  // labels, computed on the CPU in float64 and returned on q's device.
   torch::Tensor soft_labels(const torch::Tensor& q) const;
-  // logits: [B, K] -> [B, 4] float64 unit quaternions (scalar first, w >= 0).
+  // logits: [B, K] -> [B, 4] float64 CPU unit quaternions (scalar first, w >= 0).
   torch::Tensor decode(const torch::Tensor& logits) const;
-  // Markley average of bin quaternions with the given weights [K] (sum 1).
+  // Markley average of bin quaternions with the given weights [K] (sum 1; masked bins
+  // are not dropped here: give them weight 0). w >= 0.
   Eigen::Quaterniond decode_probabilities(const torch::Tensor& probs) const;
 
  private:
   int n_;
   double sigma2_;
   torch::Tensor quats_, mask_;
+  torch::Tensor usable_;          // indices of the unmasked bins
+  torch::Tensor hh_, hh_usable_;  // [K, 16] / [K_usable, 16]: h_i h_i^T flattened
 };
 
 }  // namespace sq

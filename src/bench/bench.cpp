@@ -1,0 +1,115 @@
+#include "bench/bench.h"
+
+#include <sys/resource.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <functional>
+#include <nlohmann/json.hpp>
+
+#include "data/dataset.h"
+#include "data/loader.h"
+#include "models/ursonet.h"
+#include "train/loss.h"
+#include "train/orientation.h"
+#include "util/error.h"
+#include "util/progress.h"
+
+namespace sq {
+
+namespace {
+
+double peak_rss_mb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;  // Linux reports KiB
+}
+
+// Times `step` after `warmup` untimed calls; fills the common fields.
+nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& step) {
+  for (int i = 0; i < c.warmup; ++i) step();
+  std::vector<double> s;
+  for (int i = 0; i < c.steps; ++i) {
+    auto t0 = std::chrono::steady_clock::now();
+    step();
+    s.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::vector<double> sorted = s;
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted.size() % 2 ? sorted[sorted.size() / 2]
+                                          : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
+  return {{"what", c.what},
+          {"bits", c.bits},
+          {"batch", c.batch},
+          {"image_size", std::to_string(c.image_h) + "x" + std::to_string(c.image_w)},
+          {"threads", at::get_num_threads()},
+          {"steps", c.steps},
+          {"median_s", median},
+          {"min_s", sorted.front()},
+          {"max_s", sorted.back()},
+          {"images_per_s", c.batch / median},
+          {"peak_rss_mb", peak_rss_mb()}};
+}
+
+}  // namespace
+
+nlohmann::json run_bench(const BenchConfig& c) {
+  SQ_CHECK(c.bits == "float", "bench --bits '" << c.bits << "': only 'float' is available in this version");
+  SQ_CHECK(c.steps >= 1 && c.batch >= 1, "bench: --steps and --batch must be at least 1");
+  set_threads(c.threads);
+  torch::manual_seed(0);
+  ModelConfig mc;
+  mc.image_h = c.image_h;
+  mc.image_w = c.image_w;
+  mc.ori_bins = c.ori_bins;
+  mc.width_mult = c.width_mult;
+  const auto images = torch::rand({c.batch, 3, c.image_h, c.image_w});
+
+  if (c.what == "train-step") {
+    MobileURSONet model(mc);
+    model->train();
+    OrientationBins bins(c.ori_bins);
+    auto q = torch::randn({c.batch, 4});
+    q = q / q.norm(2, 1, true);
+    const auto labels = bins.soft_labels(q);
+    const auto t = torch::rand({c.batch, 3}) + torch::tensor({0.0, 0.0, 5.0});
+    torch::optim::SGD opt(model->parameters(), torch::optim::SGDOptions(0.01).momentum(0.9));
+    return time_steps(c, [&] {
+      auto [logits, pos] = model->forward(images);
+      auto loss = pose_loss(logits, labels, pos, t, 1.0, bins.usable_indices());
+      opt.zero_grad();
+      loss.total.backward();
+      opt.step();
+    });
+  }
+  if (c.what == "infer") {
+    MobileURSONet model(mc);
+    model->eval();
+    torch::NoGradGuard g;
+    return time_steps(c, [&] { model->forward(images); });
+  }
+  if (c.what == "loader") {
+    SQ_CHECK(!c.data.empty(), "bench loader needs --data ROOT");
+    Dataset ds = open_dataset(c.data);
+    LoaderOptions lo;
+    lo.batch_size = c.batch;
+    lo.image_size = ImageSize{c.image_h, c.image_w};
+    lo.shuffle = true;
+    lo.augment = true;
+    lo.workers = c.workers;
+    DataLoader loader(ds.train, ds.camera, lo);
+    int epoch = 0;
+    loader.start_epoch(epoch);
+    Batch b;
+    return time_steps(c, [&] {
+      if (!loader.next(b)) {
+        loader.start_epoch(++epoch);
+        SQ_CHECK(loader.next(b), "bench loader: dataset '" << c.data << "' has fewer images than one batch");
+      }
+    });
+  }
+  SQ_FAIL("bench '" << c.what << "': allowed: train-step, infer, loader");
+}
+
+}  // namespace sq

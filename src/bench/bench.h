@@ -1,0 +1,27 @@
+// Benchmarks (SPEC section 9): warm-up, then repeated timed steps; one JSON object
+// {"what", "bits", "batch", "image_size", "threads", "steps", "median_s", "min_s",
+//  "max_s", "images_per_s", "peak_rss_mb"}. Speed is measured here, never asserted.
+#pragma once
+
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+
+namespace sq {
+
+struct BenchConfig {
+  std::string what = "train-step";  // train-step | infer | loader
+  std::string bits = "float";
+  int batch = 8;
+  int image_h = 240, image_w = 240;
+  int ori_bins = 16;
+  double width_mult = 1.0;
+  int threads = 0;   // 0 = all cores
+  int warmup = 2;
+  int steps = 10;
+  std::string data;  // loader: dataset to decode (required for "loader")
+  int workers = 2;   // loader threads
+};
+
+nlohmann::json run_bench(const BenchConfig& c);
+
+}  // namespace sq

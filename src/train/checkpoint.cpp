@@ -1,0 +1,122 @@
+#include "train/checkpoint.h"
+
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "util/error.h"
+#include "util/fs.h"
+
+namespace sq {
+
+namespace {
+
+constexpr const char* kFormat = "spacequant.checkpoint/1";
+
+nlohmann::json meta_to_json(const CheckpointMeta& m) {
+  return {{"format", kFormat},
+          {"model", model_config_to_json(m.model)},
+          {"bits", m.bits},
+          {"epoch", m.epoch},
+          {"train_state", m.train_state}};
+}
+
+torch::serialize::InputArchive open_archive(const std::string& path) {
+  SQ_CHECK(file_exists(path), "checkpoint '" << path << "' does not exist");
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(path);
+  } catch (const c10::Error& e) {
+    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace()
+                           << ")");
+  }
+  return archive;
+}
+
+CheckpointMeta meta_from_archive(torch::serialize::InputArchive& archive, const std::string& path) {
+  c10::IValue v;
+  SQ_CHECK(archive.try_read("meta", v) && v.isString(),
+           "checkpoint '" << path << "' has no 'meta' record: not a spacequant checkpoint"
+                          << " (PyTorch state dicts are converted with `spacequant import`)");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(v.toStringRef());
+  } catch (const nlohmann::json::exception& e) {
+    SQ_FAIL("checkpoint '" << path << "': malformed meta record: " << e.what());
+  }
+  SQ_CHECK(j.value("format", "") == kFormat,
+           "checkpoint '" << path << "': format '" << j.value("format", "") << "', expected '" << kFormat << "'");
+  CheckpointMeta m;
+  m.model = model_config_from_json(j.at("model"), path + ": model");
+  m.bits = j.value("bits", nlohmann::json());
+  m.epoch = j.value("epoch", 0);
+  m.train_state = j.value("train_state", nlohmann::json());
+  return m;
+}
+
+}  // namespace
+
+void save_checkpoint(const std::string& path, MobileURSONet& model, const CheckpointMeta& meta,
+                     torch::optim::Optimizer* optimizer) {
+  torch::serialize::OutputArchive archive;
+  torch::serialize::OutputArchive model_archive;
+  model->save(model_archive);
+  archive.write("model", model_archive);
+  archive.write("meta", c10::IValue(meta_to_json(meta).dump()));
+  if (optimizer) {
+    torch::serialize::OutputArchive opt_archive;
+    optimizer->save(opt_archive);
+    archive.write("optimizer", opt_archive);
+  }
+  // The generator state makes dropout (and anything else drawing from torch's RNG)
+  // continue exactly on --resume.
+  archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  try {
+    archive.save_to(tmp);
+  } catch (const c10::Error& e) {
+    std::remove(tmp.c_str());
+    SQ_FAIL("cannot write checkpoint '" << path << "': " << e.what_without_backtrace());
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  SQ_CHECK(!ec, "cannot rename '" << tmp << "' to '" << path << "': " << ec.message());
+}
+
+CheckpointMeta read_checkpoint_meta(const std::string& path) {
+  auto archive = open_archive(path);
+  return meta_from_archive(archive, path);
+}
+
+LoadedCheckpoint load_checkpoint(const std::string& path) {
+  auto archive = open_archive(path);
+  LoadedCheckpoint out;
+  out.meta = meta_from_archive(archive, path);
+  out.model = MobileURSONet(out.meta.model);
+  torch::serialize::InputArchive model_archive;
+  SQ_CHECK(archive.try_read("model", model_archive), "checkpoint '" << path << "' has no model weights");
+  try {
+    out.model->load(model_archive);
+  } catch (const c10::Error& e) {
+    SQ_FAIL("checkpoint '" << path << "': weights do not match its model config ("
+                           << e.what_without_backtrace() << ")");
+  }
+  return out;
+}
+
+void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer) {
+  auto archive = open_archive(path);
+  torch::serialize::InputArchive opt_archive;
+  SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
+  optimizer.load(opt_archive);
+  torch::Tensor rng;
+  if (archive.try_read("torch_rng", rng)) {
+    at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle to the global generator
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    gen.set_state(rng);
+  }
+}
+
+}  // namespace sq

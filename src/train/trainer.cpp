@@ -1,0 +1,371 @@
+#include "train/trainer.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "train/checkpoint.h"
+#include "train/loss.h"
+#include "util/error.h"
+#include "util/fs.h"
+#include "util/progress.h"
+
+namespace fs = std::filesystem;
+
+namespace sq {
+
+// ---------------------------------------------------------------- configuration
+
+nlohmann::json train_config_to_json(const TrainConfig& c) {
+  return {{"data", c.data},
+          {"init", c.init},
+          {"model", model_config_to_json(c.model)},
+          {"epochs", c.epochs},
+          {"batch", c.batch},
+          {"lr", c.lr},
+          {"momentum", c.momentum},
+          {"weight_decay", c.weight_decay},
+          {"milestones", c.milestones},
+          {"gamma", c.gamma},
+          {"beta", c.beta},
+          {"ori_smooth", c.ori_smooth},
+          {"seed", c.seed},
+          {"augment", c.augment}};
+}
+
+TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& where) {
+  TrainConfig c;
+  try {
+    c.data = j.at("data").get<std::string>();
+    c.init = j.value("init", "");
+    c.model = model_config_from_json(j.at("model"), where + ": model");
+    c.epochs = j.at("epochs").get<int>();
+    c.batch = j.at("batch").get<int>();
+    c.lr = j.at("lr").get<double>();
+    c.momentum = j.at("momentum").get<double>();
+    c.weight_decay = j.at("weight_decay").get<double>();
+    c.milestones = j.at("milestones").get<std::vector<double>>();
+    c.gamma = j.at("gamma").get<double>();
+    c.beta = j.at("beta").get<double>();
+    c.ori_smooth = j.at("ori_smooth").get<double>();
+    c.seed = j.at("seed").get<uint64_t>();
+    c.augment = j.at("augment").get<bool>();
+  } catch (const nlohmann::json::exception& e) {
+    SQ_FAIL(where << ": bad training config: " << e.what());
+  }
+  return c;
+}
+
+std::vector<int> milestone_epochs(const TrainConfig& c) {
+  std::vector<int> out;
+  for (double m : c.milestones) {
+    SQ_CHECK(m > 0, "milestone " << m << " must be positive (a fraction of the epochs < 1, or an epoch number)");
+    out.push_back(m < 1.0 ? static_cast<int>(std::lround(m * c.epochs)) : static_cast<int>(m));
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+double learning_rate_at(const TrainConfig& c, int epoch) {
+  double lr = c.lr;
+  for (int m : milestone_epochs(c))
+    if (epoch >= m) lr *= c.gamma;
+  return lr;
+}
+
+torch::Device parse_device(const std::string& name) {
+  torch::Device d(torch::kCPU);
+  try {
+    d = torch::Device(name);
+  } catch (const c10::Error&) {
+    SQ_FAIL("--device '" << name << "' is not a device; allowed: cpu, cuda, cuda:N");
+  }
+  SQ_CHECK(!d.is_cuda() || torch::cuda::is_available(),
+           "--device " << name << ": this libtorch build has no usable CUDA device"
+                       << " (build against an official CUDA libtorch with -DCMAKE_PREFIX_PATH=...)");
+  return d;
+}
+
+namespace {
+
+void check_config(const TrainConfig& c) {
+  SQ_CHECK(c.epochs > 0, "--epochs " << c.epochs << ": must be at least 1");
+  SQ_CHECK(c.batch > 0, "--batch " << c.batch << ": must be at least 1");
+  SQ_CHECK(c.lr > 0, "--lr " << c.lr << ": must be positive");
+  SQ_CHECK(c.model.ori_bins >= 2, "--ori-bins " << c.model.ori_bins << ": must be at least 2");
+  SQ_CHECK(!c.data.empty(), "--data is required");
+  SQ_CHECK(!c.out.empty(), "--out is required");
+  milestone_epochs(c);  // validates
+}
+
+nlohmann::json metrics_record(const EpochRecord& r) {
+  return {{"epoch", r.epoch}, {"lr", r.lr}, {"train_loss", r.train_loss}, {"seconds", r.seconds},
+          {"val", metrics_to_json(r.val)}};
+}
+
+EpochRecord record_from_json(const nlohmann::json& j) {
+  EpochRecord r;
+  r.epoch = j.at("epoch");
+  r.lr = j.at("lr");
+  r.train_loss = j.at("train_loss");
+  r.seconds = j.at("seconds");
+  const auto& v = j.at("val");
+  r.val.esa_score = v.at("esa_score");
+  r.val.e_q_deg = v.at("e_q_deg");
+  r.val.e_t_m = v.at("e_t_m");
+  r.val.e_t_norm = v.value("e_t_norm", 0.0);
+  r.val.count = v.at("count");
+  return r;
+}
+
+void write_metrics_csv(const std::string& path, const std::vector<EpochRecord>& history) {
+  std::ostringstream os;
+  os << "epoch,lr,train_loss,val_esa,val_e_q_deg,val_e_t_m,seconds\n";
+  char line[256];
+  for (const auto& r : history) {
+    std::snprintf(line, sizeof line, "%d,%.6g,%.6f,%.6f,%.4f,%.4f,%.2f\n", r.epoch, r.lr, r.train_loss,
+                  r.val.esa_score, r.val.e_q_deg, r.val.e_t_m, r.seconds);
+    os << line;
+  }
+  write_file_atomic(path, os.str());
+}
+
+void copy_file_atomic(const std::string& from, const std::string& to) {
+  const std::string tmp = to + ".tmp.copy";
+  fs::copy_file(from, tmp, fs::copy_options::overwrite_existing);
+  fs::rename(tmp, to);
+}
+
+Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i) {
+  auto qa = q[i].to(torch::kFloat64).contiguous();
+  auto ta = t[i].to(torch::kFloat64).contiguous();
+  const double* qp = qa.data_ptr<double>();
+  const double* tp = ta.data_ptr<double>();
+  Pose p;
+  p.q = Eigen::Quaterniond(qp[0], qp[1], qp[2], qp[3]);
+  p.t = Eigen::Vector3d(tp[0], tp[1], tp[2]);
+  return p;
+}
+
+LoaderOptions loader_options(const ModelConfig& m, int batch, int workers, uint64_t seed) {
+  LoaderOptions o;
+  o.batch_size = batch;
+  o.image_size = ImageSize{m.image_h, m.image_w};
+  o.workers = workers;
+  o.seed = seed;
+  return o;
+}
+
+// Copies parameters and buffers by name (same architecture, possibly another device).
+void copy_weights(MobileURSONet& dst, MobileURSONet& src) {
+  torch::NoGradGuard g;
+  auto params = src->named_parameters(true);
+  for (auto& p : dst->named_parameters(true)) p.value().copy_(params[p.key()]);
+  auto buffers = src->named_buffers(true);
+  for (auto& b : dst->named_buffers(true)) b.value().copy_(buffers[b.key()]);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- evaluation
+
+PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
+                     const torch::Device& device, std::vector<Prediction>* predictions) {
+  torch::NoGradGuard no_grad;
+  model->eval();
+  MetricsAccumulator acc;
+  loader.start_epoch(0);
+  Batch b;
+  while (loader.next(b)) {
+    auto [logits, pos] = model->forward(b.images.to(device));
+    auto q_pred = bins.decode(logits.to(torch::kCPU));
+    auto t_pred = pos.to(torch::kCPU);
+    for (int64_t i = 0; i < q_pred.size(0); ++i) {
+      Pose pred = pose_from_row(q_pred, t_pred, i);
+      if (predictions) predictions->push_back({b.filenames[i], pred});
+      // Unlabeled rows carry a zero quaternion; they are predicted, not scored.
+      if (b.q[i].abs().sum().item<double>() > 0) acc.add(pred, pose_from_row(b.q, b.t, i));
+    }
+  }
+  return acc.result();
+}
+
+ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train) {
+  SQ_CHECK(!train.empty(), "constant predictor: no training samples");
+  ConstantPredictor p;
+  p.pose.t.setZero();
+  for (const auto& s : train) p.pose.t += s.pose.t;
+  p.pose.t /= static_cast<double>(train.size());
+  // Best training attitude under the mean geodesic error (subsampled for big sets).
+  const size_t nc = std::min<size_t>(train.size(), 600), ne = std::min<size_t>(train.size(), 4000);
+  double best = 1e300;
+  for (size_t ci = 0; ci < nc; ++ci) {
+    const auto& cand = train[ci * train.size() / nc].pose.q;
+    double sum = 0;
+    for (size_t ei = 0; ei < ne; ++ei) sum += quat_angle(cand, train[ei * train.size() / ne].pose.q);
+    if (sum < best) {
+      best = sum;
+      p.pose.q = cand;
+    }
+  }
+  return p;
+}
+
+PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Sample>& samples) {
+  MetricsAccumulator acc;
+  for (const auto& s : samples)
+    if (s.has_label) acc.add(p.pose, s.pose);
+  return acc.result();
+}
+
+std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
+                                      const std::string& split) {
+  if (split == "test") return ds.test;
+  SQ_CHECK(split == "val" || split == "train", "--split '" << split << "': allowed: val, train, test");
+  const std::string split_json = (fs::path(checkpoint_path).parent_path() / "split.json").string();
+  Split s = file_exists(split_json) ? split_from_json(read_json_file(split_json), ds, split_json) : make_split(ds);
+  return split == "val" ? s.val : s.train;
+}
+
+// ---------------------------------------------------------------- training
+
+TrainResult train(const TrainConfig& requested) {
+  set_threads(requested.threads);
+  TrainConfig c = requested;
+  const std::string config_path = join_path(c.out, "config.json");
+  const std::string split_path = join_path(c.out, "split.json");
+  const std::string last_path = join_path(c.out, "last.pt");
+  const std::string best_path = join_path(c.out, "best.pt");
+
+  if (c.resume) {
+    SQ_CHECK(file_exists(last_path), "--resume: '" << last_path << "' does not exist (nothing to resume)");
+    // The run's own config wins; only how it runs (threads, device, stop) comes from the flags.
+    c = train_config_from_json(read_json_file(config_path), config_path);
+    c.out = requested.out;
+    c.resume = true;
+    c.threads = requested.threads;
+    c.workers = requested.workers;
+    c.device = requested.device;
+    c.stop_after = requested.stop_after;
+  }
+  check_config(c);
+  const torch::Device device = parse_device(c.device);
+
+  const Dataset ds = open_dataset(c.data);
+  Split split;
+  if (c.resume) {
+    split = split_from_json(read_json_file(split_path), ds, split_path);
+  } else {
+    prepare_output_dir(c.out, c.force, "run directory");
+    split = make_split(ds, c.seed);
+    write_json_atomic(config_path, train_config_to_json(c));
+    write_json_atomic(split_path, split_to_json(split));
+  }
+  SQ_CHECK(!split.train.empty() && !split.val.empty(),
+           "dataset '" << c.data << "': the split has " << split.train.size() << " training and "
+                       << split.val.size() << " validation images; both must be non-empty");
+
+  torch::manual_seed(c.seed);
+  MobileURSONet model(c.model);
+  if (!c.init.empty() && !c.resume) {
+    LoadedCheckpoint init = load_checkpoint(c.init);
+    SQ_CHECK(init.meta.model.width_mult == c.model.width_mult && init.meta.model.ori_bins == c.model.ori_bins,
+             "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
+                        << " ori bins; this run wants width " << c.model.width_mult << " and "
+                        << c.model.ori_bins);
+    copy_weights(model, init.model);
+  }
+  model->to(device);
+
+  torch::optim::SGD optimizer(model->parameters(),
+                              torch::optim::SGDOptions(c.lr).momentum(c.momentum).weight_decay(c.weight_decay));
+  TrainResult result;
+  int start_epoch = 0;
+  if (c.resume) {
+    LoadedCheckpoint last = load_checkpoint(last_path);
+    copy_weights(model, last.model);
+    load_optimizer_state(last_path, optimizer);
+    start_epoch = last.meta.epoch;
+    for (const auto& r : last.meta.train_state.at("history")) result.history.push_back(record_from_json(r));
+    result.best_epoch = last.meta.train_state.value("best_epoch", 0);
+    for (const auto& r : result.history)
+      if (r.epoch == result.best_epoch) result.best = r.val;
+    std::fprintf(stderr, "resuming '%s' after epoch %d of %d\n", c.out.c_str(), start_epoch, c.epochs);
+  }
+
+  OrientationBins bins(c.model.ori_bins, c.ori_smooth);
+  LoaderOptions train_opts = loader_options(c.model, c.batch, c.workers, c.seed);
+  train_opts.shuffle = true;
+  train_opts.augment = c.augment;
+  train_opts.augment_options = c.augment_options;
+  train_opts.drop_last = split.train.size() > static_cast<size_t>(c.batch);
+  DataLoader train_loader(split.train, ds.camera, train_opts);
+  DataLoader val_loader(split.val, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
+
+  const int last_epoch = c.stop_after > 0 ? std::min(c.epochs, c.stop_after) : c.epochs;
+  for (int epoch = start_epoch; epoch < last_epoch; ++epoch) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const double lr = learning_rate_at(c, epoch);
+    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
+
+    model->train();
+    train_loader.start_epoch(epoch);
+    Progress progress("epoch " + std::to_string(epoch + 1) + "/" + std::to_string(c.epochs),
+                      train_loader.batches_per_epoch() * c.batch, "img");
+    double loss_sum = 0;
+    int64_t steps = 0;
+    Batch b;
+    while (train_loader.next(b)) {
+      auto [logits, pos] = model->forward(b.images.to(device));
+      auto labels = bins.soft_labels(b.q).to(device);
+      PoseLoss loss = pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices());
+      const double v = loss.total.item<double>();
+      SQ_CHECK(std::isfinite(v), "training loss is " << v << " at epoch " << epoch + 1 << ", step " << steps + 1
+                                                     << " (batch starting with '" << b.filenames.front()
+                                                     << "'); lower --lr or check the data");
+      optimizer.zero_grad();
+      loss.total.backward();
+      optimizer.step();
+      loss_sum += v;
+      ++steps;
+      char extra[64];
+      std::snprintf(extra, sizeof extra, "loss %.4f", loss_sum / steps);
+      progress.update(b.images.size(0), extra);
+    }
+    EpochRecord rec;
+    rec.epoch = epoch + 1;
+    rec.lr = lr;
+    rec.train_loss = steps ? loss_sum / steps : 0.0;
+    rec.val = evaluate(model, val_loader, bins, device);
+    rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    char extra[160];
+    std::snprintf(extra, sizeof extra, "loss %.4f | val ESA %.4f e_q %.2f deg e_t %.3f m", rec.train_loss,
+                  rec.val.esa_score, rec.val.e_q_deg, rec.val.e_t_m);
+    progress.finish(extra);
+    result.history.push_back(rec);
+    const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
+    if (is_best) {
+      result.best_epoch = rec.epoch;
+      result.best = rec.val;
+    }
+
+    CheckpointMeta meta;
+    meta.model = c.model;
+    meta.epoch = epoch + 1;
+    nlohmann::json history = nlohmann::json::array();
+    for (const auto& r : result.history) history.push_back(metrics_record(r));
+    meta.train_state = {{"history", history}, {"best_epoch", result.best_epoch}, {"split_seed", c.seed}};
+    write_metrics_csv(join_path(c.out, "metrics.csv"), result.history);
+    save_checkpoint(last_path, model, meta, &optimizer);
+    if (is_best) copy_file_atomic(last_path, best_path);
+  }
+  return result;
+}
+
+}  // namespace sq

@@ -1,0 +1,86 @@
+// Float32 training of Mobile-URSONet: plain free functions over a config struct.
+// Data flows one way: dataset -> loader -> model -> loss -> SGD; each epoch ends with a
+// validation pass and an atomic checkpoint, so a run can always be resumed exactly.
+#pragma once
+
+#include <cstdint>
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+#include <vector>
+
+#include "data/augment.h"
+#include "data/dataset.h"
+#include "data/loader.h"
+#include "models/ursonet.h"
+#include "train/metrics.h"
+#include "train/orientation.h"
+
+namespace sq {
+
+struct TrainConfig {
+  std::string data;      // ROOT[:DOMAIN]
+  std::string out;       // run directory
+  std::string init;      // optional checkpoint to start from
+  ModelConfig model;     // width, ori bins, image size
+  int epochs = 12;
+  int batch = 8;
+  double lr = 0.01;
+  double momentum = 0.9;
+  double weight_decay = 4e-5;
+  std::vector<double> milestones = {0.5, 0.75};  // fractions of `epochs` (< 1) or epoch numbers
+  double gamma = 0.1;                            // MultiStepLR factor
+  double beta = 1.0;                             // orientation loss weight
+  double ori_smooth = 3.0;                       // soft-label smoothing s
+  uint64_t seed = 1001;                          // split, shuffling, augmentation, init
+  bool augment = true;
+  AugmentOptions augment_options;
+  int threads = 0;  // 0 = all cores
+  int workers = 2;  // loader threads
+  std::string device = "cpu";
+  bool resume = false;
+  bool force = false;
+  int stop_after = 0;  // stop after this many epochs in total (0 = run to `epochs`); resume later
+};
+
+nlohmann::json train_config_to_json(const TrainConfig& c);
+TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& where);
+// Milestone epochs of a MultiStepLR schedule; lr at epoch e (0-based).
+std::vector<int> milestone_epochs(const TrainConfig& c);
+double learning_rate_at(const TrainConfig& c, int epoch);
+// "cpu", "cuda", "cuda:1"; errors when the device is unknown or unavailable.
+torch::Device parse_device(const std::string& name);
+
+struct EpochRecord {
+  int epoch = 0;  // 1-based
+  double lr = 0, train_loss = 0, seconds = 0;
+  PoseMetrics val;
+};
+
+struct TrainResult {
+  std::vector<EpochRecord> history;
+  int best_epoch = 0;
+  PoseMetrics best;
+};
+
+// Runs (or resumes) training into c.out: config.json, split.json, metrics.csv,
+// last.pt, best.pt (by validation ESA score).
+TrainResult train(const TrainConfig& c);
+
+// Evaluation without augmentation; `predictions` (optional) receives one pose per image.
+PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
+                     const torch::Device& device, std::vector<Prediction>* predictions = nullptr);
+
+// The reference every trained model must beat: the mean training position and the
+// training orientation with the least mean angular error to all training orientations.
+struct ConstantPredictor {
+  Pose pose;
+};
+ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train);
+PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Sample>& samples);
+
+// The evaluation split of a checkpoint: the split.json beside it (a run directory) when
+// there is one, else the dataset's deterministic split with the default seed.
+std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
+                                      const std::string& split);
+
+}  // namespace sq

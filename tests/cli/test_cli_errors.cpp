@@ -1,0 +1,94 @@
+// Bad input through the CLI: non-zero exit and a message naming the file, key or value.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "util/fs.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Run {
+  int status;
+  std::string output;
+};
+
+Run run_cli(const std::string& args) {
+  const std::string cmd = std::string(SPACEQUANT_CLI_PATH) + " " + args + " 2>&1";
+  std::array<char, 4096> buf;
+  std::string out;
+  FILE* p = popen(cmd.c_str(), "r");
+  while (size_t n = fread(buf.data(), 1, buf.size(), p)) out.append(buf.data(), n);
+  int st = pclose(p);
+  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+}
+
+std::string tmp(const std::string& name) { return (fs::temp_directory_path() / name).string(); }
+
+}  // namespace
+
+TEST(CliErrors, UnknownCommandAndFlag) {
+  auto r = run_cli("frobnicate");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("unknown command 'frobnicate'"));
+  r = run_cli("train --no-such-flag 1");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("no-such-flag"));
+}
+
+TEST(CliErrors, UnreadableCheckpoint) {
+  const std::string bad = tmp("sq_not_a_checkpoint.pt");
+  sq::write_file_atomic(bad, "this is not a checkpoint");
+  const std::string data = tmp("sq_cli_err_data");
+  fs::create_directories(data + "/images/train");
+  sq::write_file_atomic(data + "/train.json", "[]");
+  auto r = run_cli("eval --data " + data + " --checkpoint " + bad);
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("sq_not_a_checkpoint.pt"));
+  r = run_cli("eval --data " + data + " --checkpoint " + tmp("sq_missing.pt"));
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("sq_missing.pt"));
+}
+
+TEST(CliErrors, MalformedLabelsAndBadQuaternion) {
+  const std::string data = tmp("sq_cli_bad_labels");
+  fs::remove_all(data);
+  fs::create_directories(data + "/images/train");
+  sq::write_file_atomic(data + "/train.json", "[{\"filename\": \"a.jpg\", ");
+  auto r = run_cli("train --data " + data + " --out " + tmp("sq_cli_bad_run") + " --force");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("train.json"));
+  sq::write_file_atomic(data + "/train.json",
+                        "[{\"filename\": \"a.jpg\", \"q_vbs2tango\": [1, 0, 0], \"r_Vo2To_vbs_true\": [0, 0, 5]}]");
+  r = run_cli("train --data " + data + " --out " + tmp("sq_cli_bad_run") + " --force");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("q_vbs2tango"));
+}
+
+TEST(CliErrors, MissingImage) {
+  const std::string data = tmp("sq_cli_missing_image");
+  fs::remove_all(data);
+  fs::create_directories(data + "/images/train");
+  std::string labels = "[";
+  for (int i = 0; i < 20; ++i)
+    labels += std::string(i ? "," : "") + "{\"filename\": \"img" + std::to_string(i) +
+              ".jpg\", \"q_vbs2tango\": [1, 0, 0, 0], \"r_Vo2To_vbs_true\": [0, 0, 5]}";
+  sq::write_file_atomic(data + "/train.json", labels + "]");
+  auto r = run_cli("train --data " + data + " --out " + tmp("sq_cli_missing_run") +
+                   " --force --epochs 1 --image-size 32x32 --width-mult 0.25 --ori-bins 4");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("img"));
+  EXPECT_THAT(r.output, ::testing::HasSubstr(".jpg"));
+}
+
+TEST(CliErrors, BadImageSizeNamesValue) {
+  auto r = run_cli("train --data x --out " + tmp("sq_cli_size_run") + " --image-size 240by240 --force");
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("240by240"));
+}

@@ -1,0 +1,41 @@
+#include "cli_common.h"
+
+#include <cstdio>
+#include <sstream>
+
+#include "util/error.h"
+
+namespace sq::cli {
+
+bool parse_or_help(cxxopts::Options& options, int argc, char** argv, cxxopts::ParseResult& out) {
+  options.add_options()("h,help", "show this help");
+  out = options.parse(argc, argv);
+  if (out.count("help")) {
+    std::printf("%s\n", options.help().c_str());
+    return false;
+  }
+  SQ_CHECK(out.unmatched().empty(), "unexpected argument '" << out.unmatched().front() << "'");
+  return true;
+}
+
+std::vector<double> parse_number_list(const std::string& flag, const std::string& text) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      size_t used = 0;
+      out.push_back(std::stod(item, &used));
+      SQ_CHECK(used == item.size(), "");
+    } catch (...) {
+      SQ_FAIL("--" << flag << " '" << text << "': '" << item << "' is not a number (expected e.g. 0.5,0.75)");
+    }
+  }
+  return out;
+}
+
+void require(const cxxopts::ParseResult& r, const std::string& flag) {
+  SQ_CHECK(r.count(flag), "--" << flag << " is required");
+}
+
+}  // namespace sq::cli

@@ -1,0 +1,19 @@
+// Small option helpers shared by the sub-commands (parsing only; no work).
+#pragma once
+
+#include <cxxopts.hpp>
+#include <string>
+#include <vector>
+
+#include "util/error.h"
+
+namespace sq::cli {
+
+// Parses argv; prints help and returns false when --help was given.
+bool parse_or_help(cxxopts::Options& options, int argc, char** argv, cxxopts::ParseResult& out);
+// "0.5,0.75" -> {0.5, 0.75}; errors name the flag and the value.
+std::vector<double> parse_number_list(const std::string& flag, const std::string& text);
+// Requires a flag to be present; error names it.
+void require(const cxxopts::ParseResult& r, const std::string& flag);
+
+}  // namespace sq::cli

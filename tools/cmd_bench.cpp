@@ -1,0 +1,47 @@
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "bench/bench.h"
+#include "cli_common.h"
+#include "commands.h"
+#include "data/preprocess.h"
+
+namespace sq::cli {
+
+int bench(int argc, char** argv) {
+  cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader [options]: prints one JSON line.");
+  o.add_options()
+    ("what", "train-step, infer or loader", cxxopts::value<std::string>())
+    ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
+    ("batch", "batch size", cxxopts::value<int>()->default_value("8"))
+    ("image-size", "HxW", cxxopts::value<std::string>()->default_value("240x240"))
+    ("ori-bins", "orientation bins per axis", cxxopts::value<int>()->default_value("16"))
+    ("width-mult", "width multiplier", cxxopts::value<double>()->default_value("1.0"))
+    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
+    ("warmup", "untimed steps", cxxopts::value<int>()->default_value("2"))
+    ("steps", "timed steps", cxxopts::value<int>()->default_value("10"))
+    ("data", "dataset for the loader benchmark", cxxopts::value<std::string>()->default_value(""))
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"));
+  o.parse_positional({"what"});
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  require(r, "what");
+  BenchConfig c;
+  c.what = r["what"].as<std::string>();
+  c.bits = r["bits"].as<std::string>();
+  c.batch = r["batch"].as<int>();
+  const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
+  c.image_h = s.h;
+  c.image_w = s.w;
+  c.ori_bins = r["ori-bins"].as<int>();
+  c.width_mult = r["width-mult"].as<double>();
+  c.threads = r["threads"].as<int>();
+  c.warmup = r["warmup"].as<int>();
+  c.steps = r["steps"].as<int>();
+  c.data = r["data"].as<std::string>();
+  c.workers = r["workers"].as<int>();
+  std::printf("%s\n", run_bench(c).dump().c_str());
+  return 0;
+}
+
+}  // namespace sq::cli
