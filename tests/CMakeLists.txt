@@ -11,6 +11,7 @@ foreach(folder ${TEST_FOLDERS})
     if(test_sources)
       add_executable(test_${name} ${test_sources})
       target_link_libraries(test_${name} PRIVATE spacequant GTest::gtest GTest::gmock GTest::gtest_main)
+      target_include_directories(test_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
       target_precompile_headers(test_${name} REUSE_FROM spacequant)
       add_dependencies(test_${name} spacequant_cli)  # CLI end-to-end tests run the binary
       target_compile_definitions(test_${name} PRIVATE

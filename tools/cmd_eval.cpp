@@ -17,7 +17,7 @@ void add_model_data_options(cxxopts::Options& o, const std::string& default_spli
   o.add_options()
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("checkpoint", "checkpoint (.pt)", cxxopts::value<std::string>())
-    ("split", "val, train or test", cxxopts::value<std::string>()->default_value(default_split))
+    ("split", "val, train, test or real_test", cxxopts::value<std::string>()->default_value(default_split))
     ("engine", "torch (the integer engine comes with the export issue)",
      cxxopts::value<std::string>()->default_value("torch"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("16"))

@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "util/error.h"
+#include "util/random.h"
 
 namespace sq {
 
@@ -11,8 +12,6 @@ namespace {
 
 // Uniform in [0, 1) from the top 53 bits: unlike std::uniform_real_distribution, the
 // result is fixed by the generator alone, so augmentations are the same everywhere.
-double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
-double uniform(std::mt19937_64& rng, double lo, double hi) { return lo + (hi - lo) * uniform01(rng); }
 
 void check_p(double p, const char* name) {
   SQ_CHECK(p >= 0.0 && p <= 1.0, "augmentation probability " << name << " = " << p << " is outside [0, 1]");

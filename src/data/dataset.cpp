@@ -9,6 +9,7 @@
 #include <unordered_map>
 
 #include "util/error.h"
+#include "util/random.h"
 #include "util/fs.h"
 
 namespace fs = std::filesystem;
@@ -46,17 +47,6 @@ std::array<double, N> read_numbers(const nlohmann::json& e, const char* key, con
 std::vector<Sample> read_optional(const std::string& json_path, const std::string& images_dir) {
   if (!file_exists(json_path)) return {};
   return read_label_file(json_path, images_dir);
-}
-
-// Unbiased integer in [0, n) from a 64-bit generator whose output sequence is fixed by
-// the standard (std::mt19937_64), by rejection: identical on every platform.
-uint64_t draw_below(std::mt19937_64& rng, uint64_t n) {
-  const uint64_t limit = std::numeric_limits<uint64_t>::max() - std::numeric_limits<uint64_t>::max() % n;
-  uint64_t x;
-  do {
-    x = rng();
-  } while (x >= limit);
-  return x % n;
 }
 
 }  // namespace
@@ -138,6 +128,7 @@ Dataset open_dataset(const std::string& spec) {
     const std::string images = join_path(ds.root, "images");
     ds.train = read_label_file(join_path(ds.root, "train.json"), join_path(images, "train"));
     ds.test = read_optional(join_path(ds.root, "test.json"), join_path(images, "test"));
+    ds.real_test = read_optional(join_path(ds.root, "real_test.json"), join_path(images, "real_test"));
     return ds;
   }
   if (ds.domain.empty()) {
@@ -176,7 +167,7 @@ Split make_split(const Dataset& ds, uint64_t seed, double train_fraction) {
   std::vector<size_t> idx(n);
   for (size_t i = 0; i < n; ++i) idx[i] = i;
   std::mt19937_64 rng(seed);
-  for (size_t i = n; i > 1; --i) std::swap(idx[i - 1], idx[draw_below(rng, i)]);  // Fisher-Yates
+  shuffle_in_place(idx, rng);
 
   size_t n_train = static_cast<size_t>(std::llround(train_fraction * static_cast<double>(n)));
   if (train_fraction < 1.0 && n >= 2) n_train = std::clamp<size_t>(n_train, 1, n - 1);

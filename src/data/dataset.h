@@ -33,6 +33,7 @@ struct Dataset {
   std::vector<Sample> train;       // train.json
   std::vector<Sample> validation;  // SPEED+ validation.json (empty for SPEED)
   std::vector<Sample> test;        // test.json (labels when the file has them)
+  std::vector<Sample> real_test;   // SPEED real_test.json (optional)
 };
 
 // Opens "ROOT" or "ROOT:DOMAIN"; errors name the missing file or malformed entry.

@@ -12,17 +12,12 @@
 #include <thread>
 
 #include "util/error.h"
+#include "util/random.h"
 
 namespace sq {
 
 namespace {
 
-uint64_t splitmix64(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31);
-}
 // Seeds derived from (seed, epoch[, sample]); distinct tags keep the streams apart.
 uint64_t order_seed(uint64_t seed, int epoch) {
   return splitmix64(splitmix64(seed ^ 0x6F72646572ULL) ^ static_cast<uint64_t>(epoch));
@@ -31,14 +26,6 @@ uint64_t sample_seed(uint64_t seed, int epoch, size_t index) {
   return splitmix64(splitmix64(splitmix64(seed ^ 0x6175676DULL) ^ static_cast<uint64_t>(epoch)) ^ index);
 }
 
-uint64_t draw_below(std::mt19937_64& rng, uint64_t n) {
-  const uint64_t limit = std::numeric_limits<uint64_t>::max() - std::numeric_limits<uint64_t>::max() % n;
-  uint64_t x;
-  do {
-    x = rng();
-  } while (x >= limit);
-  return x % n;
-}
 
 // k / 255 as the nearest float, exactly what 8-bit input quantization with scale 1/255 inverts.
 const std::array<float, 256>& pixel_table() {
@@ -98,7 +85,7 @@ struct DataLoader::Impl {
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
     if (opt.shuffle) {
       std::mt19937_64 rng(order_seed(opt.seed, e));
-      for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[draw_below(rng, i)]);
+      shuffle_in_place(order, rng);
     }
     n_batches = batch_count();
     ready.clear();

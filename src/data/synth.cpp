@@ -12,6 +12,7 @@
 
 #include "data/dataset.h"
 #include "util/error.h"
+#include "util/random.h"
 #include "util/fs.h"
 #include "util/progress.h"
 
@@ -20,19 +21,13 @@ namespace {
 
 constexpr const char* kRendererVersion = "synth-1";
 
-uint64_t mix64(uint64_t x) {  // splitmix64 finalizer
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
 
 // A small generator whose output is fixed by its seed on every platform (the standard
 // library's distributions are not).
 class Rng {
  public:
   explicit Rng(uint64_t seed) : s_(seed) {}
-  uint64_t next() { return mix64(s_ += 0x9e3779b97f4a7c15ULL); }
+  uint64_t next() { return splitmix64(s_ += kGoldenGamma); }
   double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }  // [0, 1)
   double uniform(double a, double b) { return a + (b - a) * uniform(); }
   Eigen::Vector3d unit_vector() {  // uniform on the sphere
@@ -108,9 +103,9 @@ void validate(const SynthOptions& o) {
 }
 
 uint64_t synth_image_seed(uint64_t seed, SynthSplit split, int index) {
-  uint64_t h = mix64(seed);
-  h = mix64(h ^ (static_cast<uint64_t>(split) + 1) * 0xd1b54a32d192ed03ULL);
-  return mix64(h ^ (static_cast<uint64_t>(index) + 1) * 0xaef17502108ef2d9ULL);
+  uint64_t h = splitmix64(seed);
+  h = splitmix64(h ^ (static_cast<uint64_t>(split) + 1) * 0xd1b54a32d192ed03ULL);
+  return splitmix64(h ^ (static_cast<uint64_t>(index) + 1) * 0xaef17502108ef2d9ULL);
 }
 
 SynthScene sample_scene(const SynthOptions& o, const Camera& cam, SynthSplit split, int index) {

@@ -17,6 +17,7 @@
 
 #include "data/synth.h"
 #include "util/error.h"
+#include "util/random.h"
 
 namespace sq {
 namespace {
@@ -108,10 +109,8 @@ void add_sensor_noise(cv::Mat1f& img, double sigma, uint64_t seed) {
   for (int y = 0; y < img.rows; ++y) {
     float* row = img.ptr<float>(y);
     for (int x = 0; x < img.cols; ++x) {
-      uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
-      z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-      z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-      z ^= z >> 31;
+      const uint64_t z = splitmix64(state);
+      state += kGoldenGamma;
       const uint32_t sum = static_cast<uint32_t>((z & 0xffff) + ((z >> 16) & 0xffff) + ((z >> 32) & 0xffff) + (z >> 48));
       row[x] += static_cast<float>(sum) * scale + offset;
     }

@@ -227,7 +227,8 @@ PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Samp
 std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
                                       const std::string& split) {
   if (split == "test") return ds.test;
-  SQ_CHECK(split == "val" || split == "train", "--split '" << split << "': allowed: val, train, test");
+  if (split == "real_test") return ds.real_test;
+  SQ_CHECK(split == "val" || split == "train", "--split '" << split << "': allowed: val, train, test, real_test");
   const std::string split_json = (fs::path(checkpoint_path).parent_path() / "split.json").string();
   Split s = file_exists(split_json) ? split_from_json(read_json_file(split_json), ds, split_json) : make_split(ds);
   return split == "val" ? s.val : s.train;

@@ -8,26 +8,14 @@
 #include <memory>
 #include <string>
 
+#include "support/test_support.h"
 #include "util/fs.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-struct Run {
-  int status;
-  std::string output;
-};
-
-Run run_cli(const std::string& args) {
-  const std::string cmd = std::string(SPACEQUANT_CLI_PATH) + " " + args + " 2>&1";
-  std::array<char, 4096> buf;
-  std::string out;
-  FILE* p = popen(cmd.c_str(), "r");
-  while (size_t n = fread(buf.data(), 1, buf.size(), p)) out.append(buf.data(), n);
-  int st = pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
-}
+using sq::test::run_cli;
 
 std::string tmp(const std::string& name) { return (fs::temp_directory_path() / name).string(); }
 
@@ -35,10 +23,10 @@ std::string tmp(const std::string& name) { return (fs::temp_directory_path() / n
 
 TEST(CliErrors, UnknownCommandAndFlag) {
   auto r = run_cli("frobnicate");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("unknown command 'frobnicate'"));
   r = run_cli("train --no-such-flag 1");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("no-such-flag"));
 }
 
@@ -49,10 +37,10 @@ TEST(CliErrors, UnreadableCheckpoint) {
   fs::create_directories(data + "/images/train");
   sq::write_file_atomic(data + "/train.json", "[]");
   auto r = run_cli("eval --data " + data + " --checkpoint " + bad);
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("sq_not_a_checkpoint.pt"));
   r = run_cli("eval --data " + data + " --checkpoint " + tmp("sq_missing.pt"));
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("sq_missing.pt"));
 }
 
@@ -62,12 +50,12 @@ TEST(CliErrors, MalformedLabelsAndBadQuaternion) {
   fs::create_directories(data + "/images/train");
   sq::write_file_atomic(data + "/train.json", "[{\"filename\": \"a.jpg\", ");
   auto r = run_cli("train --data " + data + " --out " + tmp("sq_cli_bad_run") + " --force");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("train.json"));
   sq::write_file_atomic(data + "/train.json",
                         "[{\"filename\": \"a.jpg\", \"q_vbs2tango\": [1, 0, 0], \"r_Vo2To_vbs_true\": [0, 0, 5]}]");
   r = run_cli("train --data " + data + " --out " + tmp("sq_cli_bad_run") + " --force");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("q_vbs2tango"));
 }
 
@@ -82,13 +70,13 @@ TEST(CliErrors, MissingImage) {
   sq::write_file_atomic(data + "/train.json", labels + "]");
   auto r = run_cli("train --data " + data + " --out " + tmp("sq_cli_missing_run") +
                    " --force --epochs 1 --image-size 32x32 --width-mult 0.25 --ori-bins 4");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("img"));
   EXPECT_THAT(r.output, ::testing::HasSubstr(".jpg"));
 }
 
 TEST(CliErrors, BadImageSizeNamesValue) {
   auto r = run_cli("train --data x --out " + tmp("sq_cli_size_run") + " --image-size 240by240 --force");
-  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("240by240"));
 }

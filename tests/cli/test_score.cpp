@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "support/test_support.h"
 #include "util/fs.h"
 
 namespace fs = std::filesystem;
@@ -17,22 +18,7 @@ using ::testing::HasSubstr;
 
 namespace {
 
-struct Result {
-  int status;
-  std::string output;  // stdout and stderr together
-};
-
-Result run(const std::string& args) {
-  const std::string cmd = std::string(SPACEQUANT_CLI_PATH) + " " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-  const int st = pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
-}
+sq::test::RunResult run(const std::string& args) { return sq::test::run_cli(args); }
 
 class ScoreCli : public ::testing::Test {
  protected:
@@ -53,8 +39,8 @@ class ScoreCli : public ::testing::Test {
 
 TEST_F(ScoreCli, IdenticalPosesScoreZero) {
   sq::write_file_atomic(dir_ + "/sub.csv", "img000001.jpg,1,0,0,0,0,0,10\nimg000002.jpg,0.5,0.5,0.5,0.5,1,2,20\n");
-  const Result r = run("score --pred " + dir_ + "/sub.csv --labels " + dir_ + "/train.json --json " + dir_ + "/m.json");
-  ASSERT_EQ(r.status, 0) << r.output;
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/sub.csv --labels " + dir_ + "/train.json --json " + dir_ + "/m.json");
+  ASSERT_EQ(r.rc, 0) << r.output;
   const auto j = sq::read_json_file(dir_ + "/m.json");
   EXPECT_EQ(j["count"], 2);
   EXPECT_NEAR(j["esa_score"].get<double>(), 0, 1e-7);
@@ -69,8 +55,8 @@ TEST_F(ScoreCli, QuarterTurnAndTenPercentOffset) {
   sq::write_file_atomic(dir_ + "/sub.csv",
                         "img000001.jpg,0.70710678118654752,0,0,0.70710678118654752,1,0,10\n"
                         "img000002.jpg,0.5,0.5,0.5,0.5,1,2,20\n");
-  const Result r = run("score --pred " + dir_ + "/sub.csv --labels " + dir_ + "/train.json");
-  ASSERT_EQ(r.status, 0) << r.output;
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/sub.csv --labels " + dir_ + "/train.json");
+  ASSERT_EQ(r.rc, 0) << r.output;
   const auto j = nlohmann::json::parse(r.output);
   EXPECT_EQ(j["count"], 2);
   EXPECT_NEAR(j["e_q_deg"].get<double>(), 45, 1e-6);
@@ -81,16 +67,16 @@ TEST_F(ScoreCli, QuarterTurnAndTenPercentOffset) {
 
 TEST_F(ScoreCli, WrongColumnCountNamesFileAndLine) {
   sq::write_file_atomic(dir_ + "/bad.csv", "img000001.jpg,1,0,0,0,0,0,10\nimg000002.jpg,0.5,0.5,0.5,0.5,1,2\n");
-  const Result r = run("score --pred " + dir_ + "/bad.csv --labels " + dir_ + "/train.json");
-  EXPECT_NE(r.status, 0);
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/bad.csv --labels " + dir_ + "/train.json");
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, HasSubstr("bad.csv:2"));
   EXPECT_THAT(r.output, HasSubstr("columns"));
 }
 
 TEST_F(ScoreCli, MissingPredictionNamesFilename) {
   sq::write_file_atomic(dir_ + "/short.csv", "img000001.jpg,1,0,0,0,0,0,10\n");
-  const Result r = run("score --pred " + dir_ + "/short.csv --labels " + dir_ + "/train.json");
-  EXPECT_NE(r.status, 0);
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/short.csv --labels " + dir_ + "/train.json");
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, HasSubstr("img000002.jpg"));
   EXPECT_THAT(r.output, HasSubstr("no prediction"));
 }
@@ -99,17 +85,17 @@ TEST_F(ScoreCli, DuplicateNamesFilenameAndLine) {
   sq::write_file_atomic(dir_ + "/dup.csv",
                         "img000001.jpg,1,0,0,0,0,0,10\nimg000002.jpg,0.5,0.5,0.5,0.5,1,2,20\n"
                         "img000001.jpg,1,0,0,0,0,0,10\n");
-  const Result r = run("score --pred " + dir_ + "/dup.csv --labels " + dir_ + "/train.json");
-  EXPECT_NE(r.status, 0);
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/dup.csv --labels " + dir_ + "/train.json");
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, HasSubstr("dup.csv:3"));
   EXPECT_THAT(r.output, HasSubstr("duplicate filename 'img000001.jpg'"));
 }
 
 TEST_F(ScoreCli, MissingOptionIsAnError) {
-  const Result r = run("score --pred " + dir_ + "/x.csv");
-  EXPECT_NE(r.status, 0);
+  const sq::test::RunResult r = run("score --pred " + dir_ + "/x.csv");
+  EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, HasSubstr("--labels"));
-  const Result h = run("score --help");
-  EXPECT_EQ(h.status, 0);
+  const sq::test::RunResult h = run("score --help");
+  EXPECT_EQ(h.rc, 0);
   EXPECT_THAT(h.output, HasSubstr("--pred"));
 }

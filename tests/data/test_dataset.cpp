@@ -4,6 +4,7 @@
 #include <functional>
 #include <set>
 
+#include "support/test_support.h"
 #include "data/dataset.h"
 #include "data_test_util.h"
 #include "util/error.h"
@@ -12,15 +13,6 @@ using ::testing::HasSubstr;
 using sqtest::TempDir;
 
 namespace {
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const sq::Error& e) {
-    return e.what();
-  }
-  return "<no error>";
-}
 
 nlohmann::json entry(const std::string& name) {
   return {{"filename", name}, {"q_vbs2tango", {1, 0, 0, 0}}, {"r_Vo2To_vbs_true", {0, 0, 10}}};
@@ -57,6 +49,17 @@ TEST(Dataset, SpeedLayoutDetected) {
   EXPECT_FALSE(ds.test[0].has_label);
   EXPECT_EQ(ds.test[1].image_path, dir / "images/test/img000007.png");
   EXPECT_DOUBLE_EQ(ds.camera.fx, sq::Camera::speed().fx);
+  EXPECT_TRUE(ds.real_test.empty());  // optional
+}
+
+TEST(Dataset, SpeedRealTestIsReadWhenPresent) {
+  TempDir dir("speed_real");
+  sqtest::write_speed_dataset(dir.path(), 3, 0);
+  sqtest::write_json(dir / "real_test.json", nlohmann::json::array({{{"filename", "img000100real.jpg"}}}));
+  const sq::Dataset ds = sq::open_dataset(dir.path());
+  ASSERT_EQ(ds.real_test.size(), 1u);
+  EXPECT_EQ(ds.real_test[0].image_path, dir / "images/real_test/img000100real.jpg");
+  EXPECT_FALSE(ds.real_test[0].has_label);
 }
 
 TEST(Dataset, CameraJsonOverridesSpeedCamera) {
@@ -112,26 +115,26 @@ TEST(Dataset, SpeedPlusLayoutDetectedWithAndWithoutDomain) {
   EXPECT_FALSE(lb.test[0].has_label);
   EXPECT_EQ(lb.test[0].image_path, dir / "lightbox/images/img000001.jpg");
 
-  EXPECT_THAT(error_of([&] { sq::open_dataset(dir.path() + ":sunlamp"); }), HasSubstr("sunlamp"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::open_dataset(dir.path() + ":sunlamp"); }), HasSubstr("sunlamp"));
 }
 
 TEST(Dataset, MissingTrainJsonIsAnErrorNamingIt) {
   TempDir dir("empty");
-  const std::string msg = error_of([&] { sq::open_dataset(dir.path()); });
+  const std::string msg = sq::test::error_of([&] { sq::open_dataset(dir.path()); });
   EXPECT_THAT(msg, HasSubstr(dir / "train.json"));
-  EXPECT_THAT(error_of([&] { sq::open_dataset(dir / "nonexistent"); }), HasSubstr("nonexistent"));
-  EXPECT_THAT(error_of([&] { sq::read_label_file(dir / "train.json", dir.path()); }),
+  EXPECT_THAT(sq::test::error_of([&] { sq::open_dataset(dir / "nonexistent"); }), HasSubstr("nonexistent"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::read_label_file(dir / "train.json", dir.path()); }),
               HasSubstr(dir / "train.json"));
 }
 
 TEST(Dataset, MalformedJsonNamesFile) {
   TempDir dir("malformed");
   sq::write_file_atomic(dir / "train.json", "[{\"filename\": \"a.jpg\",");
-  const std::string msg = error_of([&] { sq::open_dataset(dir.path()); });
+  const std::string msg = sq::test::error_of([&] { sq::open_dataset(dir.path()); });
   EXPECT_THAT(msg, HasSubstr(dir / "train.json"));
   EXPECT_THAT(msg, HasSubstr("malformed JSON"));
   sq::write_file_atomic(dir / "train.json", "{\"filename\": \"a.jpg\"}");
-  EXPECT_THAT(error_of([&] { sq::open_dataset(dir.path()); }), HasSubstr("JSON array"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::open_dataset(dir.path()); }), HasSubstr("JSON array"));
 }
 
 TEST(Dataset, BadEntriesNameFileEntryAndKey) {
@@ -141,7 +144,7 @@ TEST(Dataset, BadEntriesNameFileEntryAndKey) {
     sqtest::write_json(path, nlohmann::json::array({entry("a.jpg"), entry("b.jpg"), bad}));
   };
   auto check = [&](const std::vector<std::string>& parts) {
-    const std::string msg = error_of([&] { sq::read_label_file(path, dir.path()); });
+    const std::string msg = sq::test::error_of([&] { sq::read_label_file(path, dir.path()); });
     EXPECT_THAT(msg, HasSubstr(path));
     for (const auto& p : parts) EXPECT_THAT(msg, HasSubstr(p));
   };
@@ -278,10 +281,10 @@ TEST(Split, JsonRoundTripAndUnknownFilename) {
 
   nlohmann::json bad = j;
   bad["val"].push_back("nope.jpg");
-  const std::string msg = error_of([&] { sq::split_from_json(bad, ds, "run/split.json"); });
+  const std::string msg = sq::test::error_of([&] { sq::split_from_json(bad, ds, "run/split.json"); });
   EXPECT_THAT(msg, HasSubstr("run/split.json"));
   EXPECT_THAT(msg, HasSubstr("nope.jpg"));
   bad = j;
   bad.erase("train");
-  EXPECT_THAT(error_of([&] { sq::split_from_json(bad, ds, "run/split.json"); }), HasSubstr("'train'"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::split_from_json(bad, ds, "run/split.json"); }), HasSubstr("'train'"));
 }

@@ -5,6 +5,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "support/test_support.h"
 #include "data/preprocess.h"
 #include "data_test_util.h"
 #include "util/error.h"
@@ -23,15 +24,6 @@ cv::Mat smooth_image(int w, int h) {
   return m;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const sq::Error& e) {
-    return e.what();
-  }
-  return "<no error>";
-}
-
 }  // namespace
 
 TEST(Preprocess, ParseImageSize) {
@@ -42,7 +34,7 @@ TEST(Preprocess, ParseImageSize) {
   EXPECT_EQ(s.h, 96);
   EXPECT_EQ(s.w, 128);
   for (const char* bad : {"240", "x240", "240x", "0x10", "10x0", "-5x10", "ax b", "240x240x3", ""}) {
-    const std::string msg = error_of([&] { sq::parse_image_size(bad); });
+    const std::string msg = sq::test::error_of([&] { sq::parse_image_size(bad); });
     EXPECT_THAT(msg, HasSubstr("'" + std::string(bad) + "'")) << bad;
     EXPECT_THAT(msg, HasSubstr("HxW")) << bad;
   }
@@ -109,7 +101,7 @@ TEST(Preprocess, ColorImageBecomesGray) {
 
 TEST(Preprocess, UnreadableImagesNameThePath) {
   TempDir dir("pre_bad");
-  EXPECT_THAT(error_of([&] { sq::load_gray(dir / "missing.jpg", {10, 10}); }), HasSubstr(dir / "missing.jpg"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::load_gray(dir / "missing.jpg", {10, 10}); }), HasSubstr(dir / "missing.jpg"));
   sq::write_file_atomic(dir / "junk.jpg", "this is not an image");
-  EXPECT_THAT(error_of([&] { sq::load_gray(dir / "junk.jpg", {10, 10}); }), HasSubstr(dir / "junk.jpg"));
+  EXPECT_THAT(sq::test::error_of([&] { sq::load_gray(dir / "junk.jpg", {10, 10}); }), HasSubstr(dir / "junk.jpg"));
 }

@@ -20,14 +20,9 @@ namespace sq::test {
 namespace {
 
 int shell(const std::string& cmd, std::string* output) {
-  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return -1;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0)
-    if (output) output->append(buf.data(), n);
-  const int status = ::pclose(p);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  RunResult r = run_shell(cmd);
+  if (output) *output += r.output;
+  return r.rc;
 }
 
 }  // namespace
@@ -84,11 +79,6 @@ const std::string& torch_reference_dir() {
   return dir;
 }
 
-RunResult run_cli(const std::string& args) {
-  RunResult r;
-  r.rc = shell(std::string(SPACEQUANT_CLI_PATH) + " " + args, &r.output);
-  return r;
-}
 
 }  // namespace sq::test
 

@@ -4,6 +4,8 @@
 
 #include <string>
 
+#include "support/test_support.h"  // run_cli, run_shell, error_of
+
 namespace sq::test {
 
 // The folder torch_reference.py wrote, or "" when Python with torchvision is not
@@ -14,12 +16,6 @@ const std::string& torch_reference_dir();
 // A fresh, empty folder for one test.
 std::string temp_dir(const std::string& name);
 
-struct RunResult {
-  int rc = -1;
-  std::string output;  // stdout and stderr together
-};
-// Runs `spacequant <args>` (args are passed to the shell as written).
-RunResult run_cli(const std::string& args);
 
 }  // namespace sq::test
 

@@ -7,6 +7,7 @@
 #include "helpers.h"
 #include "models/ursonet.h"
 #include "models/weight_import.h"
+#include "support/test_support.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -34,15 +35,6 @@ void expect_close(const torch::Tensor& got, const torch::Tensor& want, const std
   EXPECT_GT(scale, 1e-3) << what << ": reference output is degenerate";
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const sq::Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "no sq::Error thrown";
-  return "";
-}
 
 // Checks that the model's eval outputs equal the Python ones on the reference input.
 void expect_reference_outputs(sq::MobileURSONet& m) {
@@ -130,15 +122,15 @@ TEST(StateDict, KeyErrorsNameTheKeyAndShapes) {
   const auto good = sq::read_torch_state_dict(ref("ursonet.pt"));
   sq::MobileURSONet m(ursonet_config());
 
-  auto msg = error_of([&] { sq::load_state_dict(*m, sq::read_torch_state_dict(ref("bad_unknown.pt")), false, "bad_unknown.pt"); });
+  auto msg = sq::test::error_of([&] { sq::load_state_dict(*m, sq::read_torch_state_dict(ref("bad_unknown.pt")), false, "bad_unknown.pt"); });
   EXPECT_THAT(msg, HasSubstr("'features.99.weight'"));
   EXPECT_THAT(msg, HasSubstr("unexpected"));
   EXPECT_THAT(msg, HasSubstr("bad_unknown.pt"));
 
-  msg = error_of([&] { sq::import_state_dict(m, sq::read_torch_state_dict(ref("bad_missing.pt")), false, "bad_missing.pt"); });
+  msg = sq::test::error_of([&] { sq::import_state_dict(m, sq::read_torch_state_dict(ref("bad_missing.pt")), false, "bad_missing.pt"); });
   EXPECT_THAT(msg, HasSubstr("missing key 'ori.1.bias'"));
 
-  msg = error_of([&] { sq::import_state_dict(m, sq::read_torch_state_dict(ref("bad_shape.pt")), true, "bad_shape.pt"); });
+  msg = sq::test::error_of([&] { sq::import_state_dict(m, sq::read_torch_state_dict(ref("bad_shape.pt")), true, "bad_shape.pt"); });
   EXPECT_THAT(msg, HasSubstr("'pos.0.weight'"));
   EXPECT_THAT(msg, HasSubstr("[4, 1280]"));
   EXPECT_THAT(msg, HasSubstr("[3, 1280]"));
@@ -148,13 +140,13 @@ TEST(StateDict, KeyErrorsNameTheKeyAndShapes) {
   for (auto it = sd.begin(); it != sd.end();)
     it = it->first.rfind("features.", 0) == 0 ? std::next(it) : sd.erase(it);
   sd.erase("features.4.conv.1.1.running_var");
-  msg = error_of([&] { sq::import_state_dict(m, sd, false, "cut.pt"); });
+  msg = sq::test::error_of([&] { sq::import_state_dict(m, sd, false, "cut.pt"); });
   EXPECT_THAT(msg, HasSubstr("'features.4.conv.1.1.running_var'"));
   EXPECT_THAT(msg, HasSubstr("cut.pt"));
 
   // A backbone at another width says which option to fix.
   sq::MobileURSONet wide(sq::ModelConfig{});
-  msg = error_of([&] { sq::import_state_dict(wide, good, false, "ursonet.pt"); });
+  msg = sq::test::error_of([&] { sq::import_state_dict(wide, good, false, "ursonet.pt"); });
   EXPECT_THAT(msg, HasSubstr("features.0.0.weight"));
   EXPECT_THAT(msg, HasSubstr("--width-mult"));
 }
@@ -174,10 +166,10 @@ TEST(StateDict, NotAZipFileNamesTheFile) {
   const std::string dir = sq::test::temp_dir("not_zip");
   const std::string path = dir + "/weights.pt";
   sq::write_file_atomic(path, "this is not a zip archive\n");
-  auto msg = error_of([&] { sq::read_torch_state_dict(path); });
+  auto msg = sq::test::error_of([&] { sq::read_torch_state_dict(path); });
   EXPECT_THAT(msg, HasSubstr(path));
   EXPECT_THAT(msg, HasSubstr("not a torch.save zip"));
-  msg = error_of([&] { sq::read_torch_state_dict(dir + "/absent.pt"); });
+  msg = sq::test::error_of([&] { sq::read_torch_state_dict(dir + "/absent.pt"); });
   EXPECT_THAT(msg, HasSubstr("cannot read PyTorch file"));
   EXPECT_THAT(msg, HasSubstr("absent.pt"));
 }
@@ -187,7 +179,7 @@ TEST(StateDict, CheckpointOfAnotherKindIsRejected) {
   const std::string path = sq::test::temp_dir("libtorch_archive") + "/m.pt";
   torch::nn::Linear lin(2, 2);
   torch::save(lin, path);
-  const auto msg = error_of([&] { sq::read_torch_state_dict(path); });
+  const auto msg = sq::test::error_of([&] { sq::read_torch_state_dict(path); });
   EXPECT_THAT(msg, HasSubstr("m.pt"));
   EXPECT_THAT(msg, HasSubstr("not a state dict"));
 }

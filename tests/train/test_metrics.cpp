@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "train/metrics.h"
+#include "support/test_support.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -47,15 +48,6 @@ std::string write_labels(const std::string& dir) {
   return path;
 }
 
-std::string expect_error(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const sq::Error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "no sq::Error thrown";
-  return "";
-}
 
 }  // namespace
 
@@ -144,43 +136,43 @@ TEST(Metrics, CsvErrorsNameFileLineAndProblem) {
   const std::string dir = temp_dir("bad");
   const std::string p = dir + "/bad.csv";
   sq::write_file_atomic(p, "a.jpg,1,0,0,0,0,0,10\nb.jpg,1,0,0,0,0,10\n");
-  std::string msg = expect_error([&] { sq::read_submission_csv(p); });
+  std::string msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:2"));
   EXPECT_THAT(msg, HasSubstr("expected 8"));
   EXPECT_THAT(msg, HasSubstr("got 7"));
 
   sq::write_file_atomic(p, "a.jpg,1,0,0,0,0,0,10\nb.jpg,1,0,zero,0,0,0,10\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:2"));
   EXPECT_THAT(msg, HasSubstr("'zero' is not a number"));
   EXPECT_THAT(msg, HasSubstr("q2"));
 
   sq::write_file_atomic(p, "filename,q0,q1,q2,q3,x,y,z\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:1"));
   EXPECT_THAT(msg, HasSubstr("header"));
 
   sq::write_file_atomic(p, "a.jpg,1,0,0,0,0,0,10\n,1,0,0,0,0,0,10\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:2"));
   EXPECT_THAT(msg, HasSubstr("filename"));
 
   sq::write_file_atomic(p, "a.jpg,1,0,0,0,0,0,10\nb.jpg,1,0,0,0,0,0,10\na.jpg,1,0,0,0,0,0,9\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:3"));
   EXPECT_THAT(msg, HasSubstr("duplicate filename 'a.jpg'"));
   EXPECT_THAT(msg, HasSubstr("line 1"));
 
   sq::write_file_atomic(p, "a.jpg,0,0,0,0,0,0,10\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("bad.csv:1"));
   EXPECT_THAT(msg, HasSubstr("zero"));
 
   sq::write_file_atomic(p, "a.jpg,1,0,0,0,0,nan,10\n");
-  msg = expect_error([&] { sq::read_submission_csv(p); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(p); });
   EXPECT_THAT(msg, HasSubstr("not finite"));
 
-  msg = expect_error([&] { sq::read_submission_csv(dir + "/missing.csv"); });
+  msg = sq::test::error_of([&] { sq::read_submission_csv(dir + "/missing.csv"); });
   EXPECT_THAT(msg, HasSubstr("missing.csv"));
 }
 
@@ -212,7 +204,7 @@ TEST(Metrics, ScoreSubmissionNamesMissingAndExtraFiles) {
   const std::string dir = temp_dir("mismatch");
   const std::string labels = write_labels(dir);
   sq::write_file_atomic(dir + "/sub.csv", "img000001.jpg,1,0,0,0,0,0,10\nimg999.jpg,1,0,0,0,0,0,10\n");
-  const std::string msg = expect_error([&] { sq::score_submission(dir + "/sub.csv", labels); });
+  const std::string msg = sq::test::error_of([&] { sq::score_submission(dir + "/sub.csv", labels); });
   EXPECT_THAT(msg, HasSubstr("sub.csv"));
   EXPECT_THAT(msg, HasSubstr("'img000002.jpg'"));
   EXPECT_THAT(msg, HasSubstr("no prediction"));
@@ -223,7 +215,7 @@ TEST(Metrics, ScoreSubmissionNeedsLabels) {
   const std::string dir = temp_dir("nolabels");
   sq::write_file_atomic(dir + "/test.json", R"([{"filename": "img1.jpg"}])");
   sq::write_file_atomic(dir + "/sub.csv", "img1.jpg,1,0,0,0,0,0,10\n");
-  const std::string msg = expect_error([&] { sq::score_submission(dir + "/sub.csv", dir + "/test.json"); });
+  const std::string msg = sq::test::error_of([&] { sq::score_submission(dir + "/sub.csv", dir + "/test.json"); });
   EXPECT_THAT(msg, HasSubstr("test.json"));
   EXPECT_THAT(msg, HasSubstr("no pose labels"));
 }
