@@ -6,6 +6,7 @@
 #include "commands.h"
 #include "data/preprocess.h"
 #include "models/layer_table.h"
+#include "quant/bitwidth_config.h"
 #include "util/error.h"
 
 namespace sq::cli {
@@ -14,7 +15,7 @@ int info(int argc, char** argv) {
   cxxopts::Options opts("spacequant info", "Print the 52 convolutions of the backbone: name, role, "
                                            "shapes, output size, parameters, MACs and bits.");
   opts.add_options()
-      ("bits", "bit-width config: 'float' (quantized configs come with QAT)",
+      ("bits", "bit-width config: float, int8, w<b>a<b>, paper, or a JSON file",
        cxxopts::value<std::string>()->default_value("float"))
       ("image-size", "input size HxW", cxxopts::value<std::string>()->default_value("240x240"))
       ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
@@ -37,16 +38,14 @@ int info(int argc, char** argv) {
   validate_model_config(config, "spacequant info");
 
   const std::string bits = args["bits"].as<std::string>();
-  SQ_CHECK(bits == "float", "--bits '" << bits << "' is not supported yet: only 'float' (Float32) is");
-  const LayerTable::BitsFn float_bits = [](const LayerInfo&) { return std::pair<int, int>(32, 32); };
-
   const LayerTable table = LayerTable::build(config);
+  const LayerTable::BitsFn layer_bits = BitWidthConfig::load(bits, table).bits_fn();
   if (args.count("json")) {
-    std::cout << table.to_json(float_bits).dump(2) << "\n";
+    std::cout << table.to_json(layer_bits).dump(2) << "\n";
   } else {
     std::cout << "Mobile-URSONet backbone, width " << config.width_mult << ", input "
               << config.image_h << "x" << config.image_w << ", bits " << bits << "\n"
-              << table.to_text(float_bits);
+              << table.to_text(layer_bits);
   }
   return 0;
 }

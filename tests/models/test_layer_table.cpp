@@ -214,9 +214,18 @@ TEST(InfoCli, TextTableAndOptionErrors) {
   EXPECT_EQ(r.rc, 0) << r.output;
   EXPECT_EQ(nlohmann::json::parse(r.output)["total_params"], 2223872);
 
-  r = sq::test::run_cli("info --bits w4a4");
+  r = sq::test::run_cli("info --bits paper --json");
+  EXPECT_EQ(r.rc, 0) << r.output;
+  const auto paper = nlohmann::json::parse(r.output)["layers"];
+  EXPECT_EQ(paper[0]["weight_bits"], 4);
+  EXPECT_EQ(paper[1]["weight_bits"], 6);
+  EXPECT_EQ(paper[2]["weight_bits"], 4);
+  EXPECT_EQ(paper[3]["weight_bits"], 3);
+  EXPECT_EQ(paper[51]["act_bits"], 4);
+
+  r = sq::test::run_cli("info --bits w4a9");
   EXPECT_NE(r.rc, 0);
-  EXPECT_THAT(r.output, HasSubstr("'w4a4'"));
+  EXPECT_THAT(r.output, HasSubstr("act_bits 9"));
 
   r = sq::test::run_cli("info --image-size 240");
   EXPECT_NE(r.rc, 0);

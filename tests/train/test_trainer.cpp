@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <unistd.h>
+
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
@@ -19,7 +21,8 @@ namespace {
 
 std::string tiny_dataset() {
   static const std::string dir = [] {
-    const std::string d = (fs::temp_directory_path() / "sq_trainer_data").string();
+    // Per process: ctest runs the trainer tests in parallel processes.
+    const std::string d = (fs::temp_directory_path() / ("sq_trainer_data_" + std::to_string(::getpid()))).string();
     fs::remove_all(d);
     sq::SynthOptions o;
     o.out_dir = d;

@@ -1,0 +1,97 @@
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "quant/bitwidth_config.h"
+#include "support/test_support.h"
+#include "util/fs.h"
+
+using ::testing::HasSubstr;
+using sq::test::error_of;
+
+namespace {
+
+const sq::LayerTable& table() {
+  static const sq::LayerTable t = sq::LayerTable::build(sq::ModelConfig{});
+  return t;
+}
+
+nlohmann::json base() { return {{"format", "spacequant.bitwidths/1"}}; }
+
+}  // namespace
+
+TEST(BitWidthConfig, PaperPreset) {
+  auto c = sq::BitWidthConfig::preset("paper", table());
+  EXPECT_FALSE(c.is_float());
+  EXPECT_EQ(c.input_bits(), 8);
+  EXPECT_EQ(c.shared_act_bits(), 4);
+  EXPECT_EQ(c.layer(0).weight_bits, 4);
+  EXPECT_EQ(c.layer(1).weight_bits, 6);
+  EXPECT_EQ(c.layer(2).weight_bits, 4);
+  int threes = 0;
+  for (int i = 0; i < 52; ++i) {
+    EXPECT_EQ(c.layer(i).act_bits, 4) << i;
+    threes += c.layer(i).weight_bits == 3;
+  }
+  EXPECT_EQ(threes, 49);
+}
+
+TEST(BitWidthConfig, UniformAndFloatPresets) {
+  auto c = sq::BitWidthConfig::preset("w5a3", table());
+  for (const auto& l : c.layers()) EXPECT_EQ(l.weight_bits * 10 + l.act_bits, 53);
+  EXPECT_EQ(c.shared_act_bits(), 3);
+  EXPECT_TRUE(sq::BitWidthConfig::preset("float", table()).is_float());
+  EXPECT_TRUE(sq::BitWidthConfig::preset("float", table()).to_json().is_null());
+  EXPECT_EQ(sq::BitWidthConfig::preset("int8", table()).layer(51).weight_bits, 8);
+  EXPECT_THAT(error_of([] { sq::BitWidthConfig::preset("w9a4", table()); }), HasSubstr("weight_bits 9"));
+  EXPECT_THAT(error_of([] { sq::BitWidthConfig::preset("w4a1", table()); }), HasSubstr("act_bits 1"));
+  EXPECT_THAT(error_of([] { sq::BitWidthConfig::preset("int4x", table()); }), HasSubstr("paper"));
+}
+
+TEST(BitWidthConfig, JsonByNameAndIndexOverDefault) {
+  auto j = base();
+  j["default"] = {{"weight_bits", 6}, {"act_bits", 5}};
+  j["layers"] = {{"features.0.0", {{"weight_bits", 4}, {"act_bits", 4}}}, {"7", {{"weight_bits", 1}}}};
+  auto c = sq::BitWidthConfig::from_json(j, table(), "cfg.json");
+  EXPECT_EQ(c.layer(0).weight_bits, 4);
+  EXPECT_EQ(c.layer(0).act_bits, 4);
+  EXPECT_EQ(c.layer(7).weight_bits, 1);
+  EXPECT_EQ(c.layer(7).act_bits, 5);
+  EXPECT_EQ(c.layer(8).weight_bits, 6);
+  EXPECT_EQ(c.shared_act_bits(), 5);
+  // Round trip through the full form.
+  auto again = sq::BitWidthConfig::from_json(c.to_json(), table(), "round trip");
+  for (int i = 0; i < 52; ++i) {
+    EXPECT_EQ(again.layer(i).weight_bits, c.layer(i).weight_bits);
+    EXPECT_EQ(again.layer(i).act_bits, c.layer(i).act_bits);
+  }
+}
+
+TEST(BitWidthConfig, BadConfigsNameKeyValueAndAllowed) {
+  auto bad = [](nlohmann::json j) { return error_of([&] { sq::BitWidthConfig::from_json(j, table(), "cfg.json"); }); };
+  auto j = base();
+  j["layers"] = {{"3", {{"weight_bits", 0}}}};
+  EXPECT_THAT(bad(j), AllOf(HasSubstr("cfg.json"), HasSubstr("weight_bits 0"), HasSubstr("1..8")));
+  j["layers"] = {{"3", {{"act_bits", 9}}}};
+  EXPECT_THAT(bad(j), AllOf(HasSubstr("act_bits 9"), HasSubstr("2..8")));
+  j["layers"] = {{"features.99.0", {{"weight_bits", 4}}}};
+  EXPECT_THAT(bad(j), HasSubstr("features.99.0"));
+  j["layers"] = {{"52", {{"weight_bits", 4}}}};
+  EXPECT_THAT(bad(j), HasSubstr("52"));
+  j = base();
+  j["bitz"] = 3;
+  EXPECT_THAT(bad(j), AllOf(HasSubstr("unknown key 'bitz'"), HasSubstr("shared_act_bits")));
+  j = base();
+  j["layers"] = {{"3", {{"wbits", 4}}}};
+  EXPECT_THAT(bad(j), AllOf(HasSubstr("unknown key 'wbits'"), HasSubstr("weight_bits")));
+  EXPECT_THAT(bad({{"format", "other/2"}}), HasSubstr("format"));
+  j = base();
+  j["layers"] = {{"0", {{"weight_bits", 4}}}, {"features.0.0", {{"weight_bits", 5}}}};
+  EXPECT_THAT(bad(j), HasSubstr("twice"));
+}
+
+TEST(BitWidthConfig, NotJsonFileNamesIt) {
+  const std::string path = testing::TempDir() + "sq_not_json.json";
+  sq::write_file_atomic(path, "{weight_bits: 4");
+  EXPECT_THAT(error_of([&] { sq::BitWidthConfig::load(path, table()); }),
+              AllOf(HasSubstr("sq_not_json.json"), HasSubstr("malformed JSON")));
+}
