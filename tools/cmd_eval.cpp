@@ -18,7 +18,7 @@ void add_model_data_options(cxxopts::Options& o, const std::string& default_spli
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("checkpoint", "checkpoint (.pt)", cxxopts::value<std::string>())
     ("split", "val, train, test or real_test", cxxopts::value<std::string>()->default_value(default_split))
-    ("engine", "torch (the integer engine comes with the export issue)",
+    ("engine", "torch (fake-quant / Float32) or int (integer-exact backbone, quantized checkpoints)",
      cxxopts::value<std::string>()->default_value("torch"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("16"))
     ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
@@ -36,13 +36,14 @@ struct ModelRun {
 ModelRun run_model(const cxxopts::ParseResult& r) {
   require(r, "data");
   require(r, "checkpoint");
-  SQ_CHECK(r["engine"].as<std::string>() == "torch",
-           "--engine '" << r["engine"].as<std::string>() << "': only 'torch' is available in this version");
+  const Engine engine = parse_engine(r["engine"].as<std::string>());
   set_threads(r["threads"].as<int>());
   const std::string ckpt = r["checkpoint"].as<std::string>();
   ModelRun run;
   run.dataset = open_dataset(r["data"].as<std::string>());
   LoadedCheckpoint loaded = load_checkpoint(ckpt);
+  SQ_CHECK(engine != Engine::Integer || loaded.model->quantized(),
+           "--engine int: checkpoint '" << ckpt << "' is Float32; the integer engine runs quantized checkpoints");
   run.samples = samples_for_split(run.dataset, ckpt, r["split"].as<std::string>());
   SQ_CHECK(!run.samples.empty(), "split '" << r["split"].as<std::string>() << "' of '"
                                            << r["data"].as<std::string>() << "' has no images");
@@ -54,7 +55,7 @@ ModelRun run_model(const cxxopts::ParseResult& r) {
   const torch::Device device = parse_device(r["device"].as<std::string>());
   loaded.model->to(device);
   OrientationBins bins(loaded.meta.model.ori_bins);
-  run.metrics = evaluate(loaded.model, loader, bins, device, &run.predictions);
+  run.metrics = evaluate(loaded.model, loader, bins, device, &run.predictions, engine);
   return run;
 }
 

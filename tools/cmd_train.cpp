@@ -10,11 +10,13 @@ namespace sq::cli {
 
 int train(int argc, char** argv) {
   TrainConfig d;
-  cxxopts::Options o("spacequant train", "Train Mobile-URSONet (Float32) into a run directory.");
+  cxxopts::Options o("spacequant train", "Train Mobile-URSONet into a run directory: Float32, or quantization-aware training with --bits\n"
+                    "(QAT defaults: --epochs 20 --lr 0.001 --milestones 7,15; usually with --init FLOAT.pt).");
   o.add_options()
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("out", "run directory", cxxopts::value<std::string>())
-    ("bits", "bit-width config (only 'float' until QAT lands)", cxxopts::value<std::string>()->default_value("float"))
+    ("bits", "bit-width config: float, int8, w<b>a<b>, paper or a JSON file", cxxopts::value<std::string>()->default_value("float"))
+    ("calib-steps", "QAT: batches that calibrate the activation scales", cxxopts::value<int>()->default_value("8"))
     ("init", "start from this checkpoint", cxxopts::value<std::string>()->default_value(""))
     ("epochs", "epochs", cxxopts::value<int>()->default_value(std::to_string(d.epochs)))
     ("batch", "batch size", cxxopts::value<int>()->default_value(std::to_string(d.batch)))
@@ -38,20 +40,23 @@ int train(int argc, char** argv) {
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "out");
-  SQ_CHECK(r["bits"].as<std::string>() == "float",
-           "--bits '" << r["bits"].as<std::string>() << "': only 'float' is available in this version");
   TrainConfig c;
   c.out = r["out"].as<std::string>();
   c.resume = r.count("resume") > 0;
   if (!c.resume) require(r, "data");
   if (r.count("data")) c.data = r["data"].as<std::string>();
   c.init = r["init"].as<std::string>();
-  c.epochs = r["epochs"].as<int>();
+  c.bits = r["bits"].as<std::string>();
+  c.calib_steps = r["calib-steps"].as<int>();
+  const bool qat = c.bits != "float";
+  // Fine-tuning defaults for QAT unless the flags are given.
+  c.epochs = qat && !r.count("epochs") ? QatDefaults::epochs : r["epochs"].as<int>();
   c.batch = r["batch"].as<int>();
-  c.lr = r["lr"].as<double>();
+  c.lr = qat && !r.count("lr") ? QatDefaults::lr : r["lr"].as<double>();
   c.momentum = r["momentum"].as<double>();
   c.weight_decay = r["weight-decay"].as<double>();
-  c.milestones = parse_number_list("milestones", r["milestones"].as<std::string>());
+  c.milestones = qat && !r.count("milestones") ? QatDefaults::milestones()
+                                               : parse_number_list("milestones", r["milestones"].as<std::string>());
   c.gamma = r["gamma"].as<double>();
   const ImageSize size = parse_image_size(r["image-size"].as<std::string>());
   c.model.image_h = size.h;

@@ -55,7 +55,6 @@ nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& ste
 }  // namespace
 
 nlohmann::json run_bench(const BenchConfig& c) {
-  SQ_CHECK(c.bits == "float", "bench --bits '" << c.bits << "': only 'float' is available in this version");
   SQ_CHECK(c.steps >= 1 && c.batch >= 1, "bench: --steps and --batch must be at least 1");
   set_threads(c.threads);
   torch::manual_seed(0);
@@ -65,9 +64,10 @@ nlohmann::json run_bench(const BenchConfig& c) {
   mc.ori_bins = c.ori_bins;
   mc.width_mult = c.width_mult;
   const auto images = torch::rand({c.batch, 3, c.image_h, c.image_w});
+  const BitWidthConfig bits = BitWidthConfig::load(c.bits, LayerTable::build(mc));
 
   if (c.what == "train-step") {
-    MobileURSONet model(mc);
+    MobileURSONet model(mc, bits);
     model->train();
     OrientationBins bins(c.ori_bins);
     auto q = torch::randn({c.batch, 4});
@@ -84,7 +84,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
     });
   }
   if (c.what == "infer") {
-    MobileURSONet model(mc);
+    MobileURSONet model(mc, bits);
     model->eval();
     torch::NoGradGuard g;
     return time_steps(c, [&] { model->forward(images); });

@@ -3,13 +3,20 @@
 #include <torch/torch.h>
 
 #include "models/backbone.h"
+#include "quant/quant_backbone.h"
 #include "util/error.h"
 
 namespace sq {
 
 MobileURSONetImpl::MobileURSONetImpl(const ModelConfig& config)
-    : config_(config), table_(LayerTable::build(config)) {
-  features = register_module("features", build_backbone(table_, float_backbone_parts()));
+    : MobileURSONetImpl(config, BitWidthConfig::preset("float", LayerTable::build(config))) {}
+
+MobileURSONetImpl::MobileURSONetImpl(const ModelConfig& config, const BitWidthConfig& bits)
+    : config_(config), table_(LayerTable::build(config)), bits_(bits) {
+  SQ_CHECK(bits.layers().size() == table_.layers().size(),
+           "bit-width config has " << bits.layers().size() << " layers, the model " << table_.layers().size());
+  features = register_module("features", build_backbone(table_, bits.is_float() ? float_backbone_parts()
+                                                                                 : quant_backbone_parts(bits)));
   const int c = table_.feature_channels();
   const int n = config_.ori_bins;
   pos = register_module("pos", torch::nn::Sequential(torch::nn::Linear(c, 3)));
@@ -36,7 +43,11 @@ torch::Tensor MobileURSONetImpl::backbone(const torch::Tensor& x) {
 }
 
 std::tuple<torch::Tensor, torch::Tensor> MobileURSONetImpl::forward(const torch::Tensor& x) {
-  auto f = torch::adaptive_avg_pool2d(backbone(x), {1, 1}).flatten(1);
+  return heads(backbone(x));
+}
+
+std::tuple<torch::Tensor, torch::Tensor> MobileURSONetImpl::heads(const torch::Tensor& features_out) {
+  auto f = torch::adaptive_avg_pool2d(features_out, {1, 1}).flatten(1);
   return {ori->forward(f), pos->forward(f)};
 }
 

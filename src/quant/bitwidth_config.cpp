@@ -88,7 +88,8 @@ BitWidthConfig BitWidthConfig::load(const std::string& name_or_path, const Layer
 
 BitWidthConfig BitWidthConfig::from_json(const nlohmann::json& j, const LayerTable& table, const std::string& where) {
   if (j.is_null()) return preset("float", table);
-  check_keys(j, {"format", "input_bits", "default", "shared_act_bits", "layers"}, where);
+  check_keys(j, {"format", "input_bits", "default", "shared_act_bits", "layers", "weight_scale", "binary_scale"},
+             where);
   SQ_CHECK(j.contains("format") && j["format"] == kFormat,
            where << ": 'format' must be \"" << kFormat << "\", got " << (j.contains("format") ? j["format"].dump() : "nothing"));
   BitWidthConfig c = preset("int8", table);
@@ -103,6 +104,16 @@ BitWidthConfig BitWidthConfig::from_json(const nlohmann::json& j, const LayerTab
   if (j.contains("shared_act_bits")) {
     c.shared_act_bits_ = int_value(j["shared_act_bits"], where, "shared_act_bits");
     check_act_bits(c.shared_act_bits_, where, "shared_act_bits");
+  }
+  if (j.contains("weight_scale")) {
+    const auto& v = j["weight_scale"];
+    SQ_CHECK(v == "stats" || v == "learned", where << ": weight_scale " << v.dump() << " is not allowed (stats, learned)");
+    c.weight_scale_ = v == "learned" ? WeightScaleMode::Learned : WeightScaleMode::Stats;
+  }
+  if (j.contains("binary_scale")) {
+    const auto& v = j["binary_scale"];
+    SQ_CHECK(v == "mean" || v == "const", where << ": binary_scale " << v.dump() << " is not allowed (mean, const)");
+    c.binary_scale_ = v == "const" ? BinaryScaleMode::Const : BinaryScaleMode::Mean;
   }
   if (j.contains("layers")) {
     SQ_CHECK(j["layers"].is_object(), where << ": 'layers' must be an object keyed by layer name or index");
@@ -140,6 +151,8 @@ nlohmann::json BitWidthConfig::to_json() const {
           {"input_bits", input_bits_},
           {"default", {{"weight_bits", 8}, {"act_bits", 8}}},
           {"shared_act_bits", shared_act_bits_},
+          {"weight_scale", weight_scale_ == WeightScaleMode::Learned ? "learned" : "stats"},
+          {"binary_scale", binary_scale_ == BinaryScaleMode::Const ? "const" : "mean"},
           {"layers", layers}};
 }
 

@@ -6,6 +6,8 @@
 // Layers are keyed by state-dict name or by index from the layer table. Weight bits
 // 1..8 (1 = binarized), activation bits 2..8 (FINN thresholds stop at 8). Anything else,
 // an unknown layer or an unknown key is an error naming it and listing what is allowed.
+// Extension (optional keys): "weight_scale": "stats" (default) | "learned" for weights of
+// 2..8 bits, "binary_scale": "mean" (default) | "const" for binarized weights.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -15,6 +17,9 @@
 #include "models/layer_table.h"
 
 namespace sq {
+
+enum class WeightScaleMode { Stats, Learned };
+enum class BinaryScaleMode { Mean, Const };
 
 struct LayerBits {
   int weight_bits = 8;
@@ -39,6 +44,8 @@ class BitWidthConfig {
   int shared_act_bits() const { return shared_act_bits_; }
   const LayerBits& layer(int index) const { return layers_.at(index); }
   const std::vector<LayerBits>& layers() const { return layers_; }
+  WeightScaleMode weight_scale() const { return weight_scale_; }
+  BinaryScaleMode binary_scale() const { return binary_scale_; }
   void set_layer(int index, LayerBits bits);  // validated like the JSON
 
   // Full form: every layer listed by name, so a file is explicit and diffable.
@@ -49,6 +56,8 @@ class BitWidthConfig {
  private:
   bool float_ = false;
   int input_bits_ = 8, shared_act_bits_ = 8;
+  WeightScaleMode weight_scale_ = WeightScaleMode::Stats;
+  BinaryScaleMode binary_scale_ = BinaryScaleMode::Mean;
   std::vector<LayerBits> layers_;
   std::vector<std::string> names_;
 };

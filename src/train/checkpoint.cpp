@@ -64,7 +64,9 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
   torch::serialize::OutputArchive model_archive;
   model->save(model_archive);
   archive.write("model", model_archive);
-  archive.write("meta", c10::IValue(meta_to_json(meta).dump()));
+  CheckpointMeta m = meta;
+  m.bits = model->bits().to_json();  // the model's own bit widths, whatever the caller passed
+  archive.write("meta", c10::IValue(meta_to_json(m).dump()));
   if (optimizer) {
     torch::serialize::OutputArchive opt_archive;
     optimizer->save(opt_archive);
@@ -94,7 +96,9 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
   auto archive = open_archive(path);
   LoadedCheckpoint out;
   out.meta = meta_from_archive(archive, path);
-  out.model = MobileURSONet(out.meta.model);
+  // The bit widths recorded with the weights rebuild the same (quantized) model.
+  out.model = MobileURSONet(out.meta.model, BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model),
+                                                                      path + ": bits"));
   torch::serialize::InputArchive model_archive;
   SQ_CHECK(archive.try_read("model", model_archive), "checkpoint '" << path << "' has no model weights");
   try {

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
 #include "train/loss.h"
 #include "util/error.h"
@@ -25,6 +26,8 @@ namespace sq {
 nlohmann::json train_config_to_json(const TrainConfig& c) {
   return {{"data", c.data},
           {"init", c.init},
+          {"bits", c.bits},
+          {"calib_steps", c.calib_steps},
           {"model", model_config_to_json(c.model)},
           {"epochs", c.epochs},
           {"batch", c.batch},
@@ -44,6 +47,8 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
   try {
     c.data = j.at("data").get<std::string>();
     c.init = j.value("init", "");
+    c.bits = j.value("bits", "float");
+    c.calib_steps = j.value("calib_steps", 8);
     c.model = model_config_from_json(j.at("model"), where + ": model");
     c.epochs = j.at("epochs").get<int>();
     c.batch = j.at("batch").get<int>();
@@ -99,6 +104,7 @@ void check_config(const TrainConfig& c) {
   SQ_CHECK(c.batch > 0, "--batch " << c.batch << ": must be at least 1");
   SQ_CHECK(c.lr > 0, "--lr " << c.lr << ": must be positive");
   SQ_CHECK(c.model.ori_bins >= 2, "--ori-bins " << c.model.ori_bins << ": must be at least 2");
+  SQ_CHECK(c.calib_steps >= 0, "--calib-steps " << c.calib_steps << ": must be 0 or more");
   SQ_CHECK(!c.data.empty(), "--data is required");
   SQ_CHECK(!c.out.empty(), "--out is required");
   milestone_epochs(c);  // validates
@@ -163,12 +169,43 @@ LoaderOptions loader_options(const ModelConfig& m, int batch, int workers, uint6
 }
 
 // Copies parameters and buffers by name (same architecture, possibly another device).
-void copy_weights(MobileURSONet& dst, MobileURSONet& src) {
+// Copies `src`'s weights into `dst` by name. Quantizer scales are copied only when both
+// models have the same bit widths (otherwise they are calibrated afresh); returns
+// whether they were. Everything else must be present with the same shape.
+bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path) {
   torch::NoGradGuard g;
-  auto params = src->named_parameters(true);
-  for (auto& p : dst->named_parameters(true)) p.value().copy_(params[p.key()]);
-  auto buffers = src->named_buffers(true);
-  for (auto& b : dst->named_buffers(true)) b.value().copy_(buffers[b.key()]);
+  const bool same_bits = dst->bits().to_json() == src->bits().to_json();
+  auto copy = [&](torch::OrderedDict<std::string, torch::Tensor> to,
+                  const torch::OrderedDict<std::string, torch::Tensor>& from) {
+    for (auto& t : to) {
+      const bool quantizer = dst->quantized() && is_quantizer_state(t.key());
+      if (quantizer && !same_bits) continue;
+      const auto* s = from.find(t.key());
+      SQ_CHECK(s != nullptr, "--init '" << src_path << "' has no '" << t.key() << "'");
+      SQ_CHECK(s->sizes() == t.value().sizes(), "--init '" << src_path << "': '" << t.key() << "' has shape "
+                                                           << s->sizes() << ", the model wants " << t.value().sizes());
+      t.value().copy_(*s);
+    }
+  };
+  copy(dst->named_parameters(true), src->named_parameters(true));
+  copy(dst->named_buffers(true), src->named_buffers(true));
+  return same_bits;
+}
+
+// SGD with the quantizer scales in their own group without weight decay (as LSQ).
+std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const TrainConfig& c) {
+  std::vector<torch::Tensor> weights, scales;
+  for (auto& p : model->named_parameters(true))
+    (model->quantized() && is_quantizer_state(p.key()) ? scales : weights).push_back(p.value());
+  const auto opts = torch::optim::SGDOptions(c.lr).momentum(c.momentum).weight_decay(c.weight_decay);
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  groups.emplace_back(weights, std::make_unique<torch::optim::SGDOptions>(opts));
+  if (!scales.empty()) {
+    auto no_decay = opts;
+    no_decay.weight_decay(0);
+    groups.emplace_back(scales, std::make_unique<torch::optim::SGDOptions>(no_decay));
+  }
+  return std::make_unique<torch::optim::SGD>(std::move(groups), opts);
 }
 
 }  // namespace
@@ -176,14 +213,14 @@ void copy_weights(MobileURSONet& dst, MobileURSONet& src) {
 // ---------------------------------------------------------------- evaluation
 
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions) {
+                     const torch::Device& device, std::vector<Prediction>* predictions, Engine engine) {
   torch::NoGradGuard no_grad;
   model->eval();
   MetricsAccumulator acc;
   loader.start_epoch(0);
   Batch b;
   while (loader.next(b)) {
-    auto [logits, pos] = model->forward(b.images.to(device));
+    auto [logits, pos] = model->heads(backbone_features(*model, b.images.to(device), engine));
     auto q_pred = bins.decode(logits.to(torch::kCPU));
     auto t_pred = pos.to(torch::kCPU);
     for (int64_t i = 0; i < q_pred.size(0); ++i) {
@@ -194,6 +231,25 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
     }
   }
   return acc.result();
+}
+
+int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device) {
+  torch::NoGradGuard no_grad;
+  // Training mode: the scales must fit what the quantizers see while training (batch
+  // statistics), not the running statistics, which lag behind in a short float run and
+  // would leave most activations clipped (and batch norm dividing by tiny variances).
+  // The running statistics themselves are restored afterwards.
+  std::vector<torch::Tensor> saved;
+  for (const auto& b : model->buffers(true)) saved.push_back(b.clone());
+  model->train();
+  start_calibration(*model);
+  loader.start_epoch(0);
+  Batch b;
+  for (int i = 0; i < steps && loader.next(b); ++i) model->forward(b.images.to(device));
+  const int n = finish_calibration(*model);
+  auto buffers = model->buffers(true);
+  for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved[i]);
+  return n;
 }
 
 ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train) {
@@ -273,24 +329,27 @@ TrainResult train(const TrainConfig& requested) {
                        << split.val.size() << " validation images; both must be non-empty");
 
   torch::manual_seed(c.seed);
-  MobileURSONet model(c.model);
+  // On --resume the model (bit widths included) comes from last.pt.
+  LoadedCheckpoint last;
+  if (c.resume) last = load_checkpoint(last_path);
+  MobileURSONet model = c.resume ? last.model
+                                 : MobileURSONet(c.model, BitWidthConfig::load(c.bits, LayerTable::build(c.model)));
+  bool scales_ready = !model->quantized() || c.resume;
   if (!c.init.empty() && !c.resume) {
     LoadedCheckpoint init = load_checkpoint(c.init);
     SQ_CHECK(init.meta.model.width_mult == c.model.width_mult && init.meta.model.ori_bins == c.model.ori_bins,
              "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
                         << " ori bins; this run wants width " << c.model.width_mult << " and "
                         << c.model.ori_bins);
-    copy_weights(model, init.model);
+    scales_ready = copy_weights(model, init.model, c.init) || scales_ready;
   }
   model->to(device);
 
-  torch::optim::SGD optimizer(model->parameters(),
-                              torch::optim::SGDOptions(c.lr).momentum(c.momentum).weight_decay(c.weight_decay));
+  auto optimizer_ptr = make_optimizer(model, c);
+  torch::optim::SGD& optimizer = *optimizer_ptr;
   TrainResult result;
   int start_epoch = 0;
   if (c.resume) {
-    LoadedCheckpoint last = load_checkpoint(last_path);
-    copy_weights(model, last.model);
     load_optimizer_state(last_path, optimizer);
     start_epoch = last.meta.epoch;
     for (const auto& r : last.meta.train_state.at("history")) result.history.push_back(record_from_json(r));
@@ -308,6 +367,12 @@ TrainResult train(const TrainConfig& requested) {
   train_opts.drop_last = split.train.size() > static_cast<size_t>(c.batch);
   DataLoader train_loader(split.train, ds.camera, train_opts);
   DataLoader val_loader(split.val, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
+  if (!scales_ready && c.calib_steps > 0) {
+    DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
+    const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device);
+    std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
+                 std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
+  }
 
   const int last_epoch = c.stop_after > 0 ? std::min(c.epochs, c.stop_after) : c.epochs;
   for (int epoch = start_epoch; epoch < last_epoch; ++epoch) {
@@ -358,6 +423,7 @@ TrainResult train(const TrainConfig& requested) {
 
     CheckpointMeta meta;
     meta.model = c.model;
+    meta.bits = model->bits().to_json();
     meta.epoch = epoch + 1;
     nlohmann::json history = nlohmann::json::array();
     for (const auto& r : result.history) history.push_back(metrics_record(r));

@@ -12,6 +12,7 @@
 #include "data/dataset.h"
 #include "data/loader.h"
 #include "models/ursonet.h"
+#include "quant/integer_engine.h"
 #include "train/metrics.h"
 #include "train/orientation.h"
 
@@ -21,6 +22,8 @@ struct TrainConfig {
   std::string data;      // ROOT[:DOMAIN]
   std::string out;       // run directory
   std::string init;      // optional checkpoint to start from
+  std::string bits = "float";  // bit-width preset or JSON path (SPEC section 5); not float = QAT
+  int calib_steps = 8;   // QAT: batches that initialize the activation scales
   ModelConfig model;     // width, ori bins, image size
   int epochs = 12;
   int batch = 8;
@@ -40,6 +43,14 @@ struct TrainConfig {
   bool resume = false;
   bool force = false;
   int stop_after = 0;  // stop after this many epochs in total (0 = run to `epochs`); resume later
+};
+
+// Fine-tuning defaults of a QAT run (the paper: 20 epochs, milestones at 7 and 15),
+// used where the command line does not say otherwise.
+struct QatDefaults {
+  static constexpr int epochs = 20;
+  static constexpr double lr = 0.001;
+  static std::vector<double> milestones() { return {7, 15}; }
 };
 
 nlohmann::json train_config_to_json(const TrainConfig& c);
@@ -67,8 +78,15 @@ struct TrainResult {
 TrainResult train(const TrainConfig& c);
 
 // Evaluation without augmentation; `predictions` (optional) receives one pose per image.
+// `engine` Integer runs the backbone on the integer engine (quantized models only).
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions = nullptr);
+                     const torch::Device& device, std::vector<Prediction>* predictions = nullptr,
+                     Engine engine = Engine::Torch);
+
+// QAT: sets every activation quantizer's scale from the 99.999th percentile over the
+// first `steps` batches (float forward, batch norm on batch statistics as in training;
+// the running statistics are left as they were). Returns how many.
+int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device);
 
 // The reference every trained model must beat: the mean training position and the
 // training orientation with the least mean angular error to all training orientations.

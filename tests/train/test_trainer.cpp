@@ -9,7 +9,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-#include "data/synth.h"
+#include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
 #include "train/trainer.h"
 #include "util/error.h"
@@ -19,41 +19,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string tiny_dataset() {
-  static const std::string dir = [] {
-    // Per process: ctest runs the trainer tests in parallel processes.
-    const std::string d = (fs::temp_directory_path() / ("sq_trainer_data_" + std::to_string(::getpid()))).string();
-    fs::remove_all(d);
-    sq::SynthOptions o;
-    o.out_dir = d;
-    o.count = 40;
-    o.test_count = 4;
-    o.width = 160;
-    o.height = 100;
-    o.seed = 5;
-    o.min_distance = 4;
-    o.max_distance = 10;
-    o.orientation_spread_deg = 60;
-    o.progress = false;
-    sq::render_dataset(o);
-    return d;
-  }();
-  return dir;
-}
-
-sq::TrainConfig tiny_config(const std::string& out) {
-  sq::TrainConfig c;
-  c.data = tiny_dataset();
-  c.out = out;
-  c.model.width_mult = 0.25;
-  c.model.ori_bins = 4;
-  c.model.image_h = 48;
-  c.model.image_w = 64;
-  c.batch = 8;
-  c.threads = 1;  // bit-identical reruns
-  c.force = true;
-  return c;
-}
+using sq::test::tiny_config;
 
 void expect_same_weights(const std::string& a, const std::string& b) {
   auto ma = sq::load_checkpoint(a).model, mb = sq::load_checkpoint(b).model;

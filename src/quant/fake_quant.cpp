@@ -1,0 +1,175 @@
+#include "quant/fake_quant.h"
+
+#include <ATen/Parallel.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "util/error.h"
+
+namespace sq {
+
+IntRange int_range(int bits, bool is_signed, bool narrow) {
+  SQ_CHECK(bits >= 1 && bits <= 16, "bit width " << bits << " is out of range (1..16)");
+  if (!is_signed) return {0, (int64_t{1} << bits) - 1};
+  const int64_t half = int64_t{1} << (bits - 1);
+  return {narrow ? -(half - 1) : -half, half - 1};
+}
+
+namespace {
+
+constexpr int64_t kGrain = 1 << 15;
+
+// Round half to even for |v| < 2^22 without libm: adding 1.5 * 2^23 leaves no fraction
+// bits, so the FPU's round-to-nearest-even does the rounding; compiles to vector code.
+inline float round_half_even(float v) {
+  constexpr float kMagic = 12582912.0f;
+  return (v + kMagic) - kMagic;
+}
+
+bool fused_path(const torch::Tensor& x) {
+  return x.device().is_cpu() && x.scalar_type() == torch::kFloat && x.is_contiguous();
+}
+
+torch::Tensor forward_fused(const torch::Tensor& x, float s, IntRange r) {
+  auto out = torch::empty_like(x);
+  const float* in = x.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  const float lo = static_cast<float>(r.qmin), hi = static_cast<float>(r.qmax);
+  at::parallel_for(0, x.numel(), kGrain, [&](int64_t b, int64_t e) {
+    for (int64_t i = b; i < e; ++i) {
+      // Clamping before rounding is the same as after: the bounds are integers.
+      const float v = std::min(std::max(in[i] / s, lo), hi);
+      o[i] = round_half_even(v) * s;
+    }
+  });
+  return out;
+}
+
+// Returns grad_x and writes the scale gradient (sum over elements) to *grad_s.
+torch::Tensor backward_fused(const torch::Tensor& x, const torch::Tensor& grad, float s, IntRange r,
+                             double* grad_s) {
+  auto g = grad.contiguous();
+  auto gx = torch::empty_like(x);
+  const float* in = x.data_ptr<float>();
+  const float* gp = g.data_ptr<float>();
+  float* gxp = gx.data_ptr<float>();
+  const float lo = static_cast<float>(r.qmin), hi = static_cast<float>(r.qmax);
+  *grad_s = at::parallel_reduce(
+      0, x.numel(), kGrain, 0.0,
+      [&](int64_t b, int64_t e, double acc) {
+        float part = 0.0f;  // per-chunk partial in float, chunks summed in double
+        for (int64_t i = b; i < e; ++i) {
+          const float v = in[i] / s;
+          const bool inside = v >= lo && v <= hi;
+          const float c = std::min(std::max(v, lo), hi);
+          gxp[i] = inside ? gp[i] : 0.0f;
+          part += gp[i] * (inside ? round_half_even(c) - v : c);
+        }
+        return acc + part;
+      },
+      [](double a, double b) { return a + b; });
+  return gx;
+}
+
+// The same math as libtorch ops, for other devices and dtypes.
+torch::Tensor forward_ops(const torch::Tensor& x, const torch::Tensor& s, IntRange r) {
+  return torch::clamp(torch::round(x / s), r.qmin, r.qmax) * s;
+}
+
+class PerTensorFakeQuant : public torch::autograd::Function<PerTensorFakeQuant> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+                               const torch::Tensor& scale, int64_t qmin, int64_t qmax) {
+    ctx->save_for_backward({x, scale});
+    ctx->saved_data["qmin"] = qmin;
+    ctx->saved_data["qmax"] = qmax;
+    const IntRange r{qmin, qmax};
+    if (fused_path(x)) return forward_fused(x, scale.item<float>(), r);
+    return forward_ops(x, scale.to(x.scalar_type()), r);
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const auto& x = saved[0];
+    const auto& scale = saved[1];
+    const IntRange r{ctx->saved_data["qmin"].toInt(), ctx->saved_data["qmax"].toInt()};
+    torch::Tensor gx, gs;
+    if (fused_path(x) && grads[0].scalar_type() == torch::kFloat) {
+      double sum = 0;
+      gx = backward_fused(x, grads[0], scale.item<float>(), r, &sum);
+      gs = torch::full_like(scale, sum);
+    } else {
+      const auto s = scale.to(x.scalar_type());
+      const auto v = x / s;
+      const auto inside = (v >= r.qmin).logical_and(v <= r.qmax);
+      const auto c = torch::clamp(v, r.qmin, r.qmax);
+      gx = grads[0] * inside;
+      gs = (grads[0] * torch::where(inside, torch::round(c) - v, c)).sum().reshape(scale.sizes()).to(scale.dtype());
+    }
+    if (!ctx->needs_input_grad(1)) gs = torch::Tensor();
+    return {gx, gs, torch::Tensor(), torch::Tensor()};
+  }
+};
+
+// Broadcast shape of a per-channel scale over a [C, ...] weight.
+torch::Tensor channel_view(const torch::Tensor& scale, const torch::Tensor& w) {
+  std::vector<int64_t> shape(w.dim(), 1);
+  shape[0] = w.size(0);
+  return scale.reshape(shape);
+}
+
+// Rounds with a straight-through gradient.
+torch::Tensor round_ste(const torch::Tensor& v) { return v + (torch::round(v) - v).detach(); }
+
+}  // namespace
+
+torch::Tensor fake_quant_per_tensor(const torch::Tensor& x, const torch::Tensor& scale, IntRange range) {
+  SQ_CHECK(scale.numel() == 1, "per-tensor fake quantization wants one scale, got " << scale.sizes());
+  return PerTensorFakeQuant::apply(x, scale.reshape({}), range.qmin, range.qmax);
+}
+
+torch::Tensor fake_quant_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range) {
+  const auto s = channel_view(scale, w);
+  return torch::clamp(round_ste(w / s), range.qmin, range.qmax) * s;
+}
+
+torch::Tensor quant_codes_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range) {
+  torch::NoGradGuard no_grad;
+  return torch::clamp(torch::round(w / channel_view(scale, w)), range.qmin, range.qmax);
+}
+
+torch::Tensor binary_codes(const torch::Tensor& w) {
+  torch::NoGradGuard no_grad;
+  return torch::where(w >= 0, torch::ones_like(w), -torch::ones_like(w));
+}
+
+torch::Tensor binarize_per_channel(const torch::Tensor& w, const torch::Tensor& scale) {
+  return (w + (binary_codes(w) - w).detach()) * channel_view(scale, w);
+}
+
+torch::Tensor scale_gradient(const torch::Tensor& scale, double g) {
+  const auto scaled = scale * g;
+  return (scale - scaled).detach() + scaled;
+}
+
+double percentile(const torch::Tensor& x, double pct) {
+  SQ_CHECK(x.numel() > 0, "percentile of an empty tensor");
+  SQ_CHECK(pct >= 0 && pct <= 100, "percentile " << pct << " is not in 0..100");
+  torch::NoGradGuard no_grad;
+  const auto flat = x.detach().flatten().to(torch::kFloat);
+  const int64_t n = flat.numel();
+  const double pos = pct / 100.0 * static_cast<double>(n - 1);  // 0-based rank
+  const int64_t lo = static_cast<int64_t>(std::floor(pos));
+  const int64_t hi = std::min(lo + 1, n - 1);
+  // The top of the distribution: topk over the few largest values is cheaper than a sort.
+  const int64_t k = n - lo;  // values from rank lo up
+  const auto top = std::get<0>(flat.topk(std::min<int64_t>(k, n), 0, true, true));
+  const double v_lo = top[k - 1].item<double>();
+  const double v_hi = top[std::max<int64_t>(k - 1 - (hi - lo), 0)].item<double>();
+  return v_lo + (pos - lo) * (v_hi - v_lo);
+}
+
+}  // namespace sq

@@ -1,0 +1,150 @@
+// Quantizer arithmetic (SPEC section 5): exact grids, Brevitas/libtorch equality,
+// round half to even, clamping, straight-through and LSQ scale gradients.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <set>
+
+#include "quant/act_quantizer.h"
+#include "quant/fake_quant.h"
+#include "quant/weight_quantizer.h"
+
+namespace {
+
+using sq::IntRange;
+
+torch::Tensor random_weight() {
+  torch::manual_seed(3);
+  return torch::randn({16, 8, 3, 3}) * torch::rand({16, 1, 1, 1});
+}
+
+TEST(IntRange, NarrowSignedFullSignedUnsigned) {
+  EXPECT_EQ(sq::int_range(3, true, true).qmin, -3);
+  EXPECT_EQ(sq::int_range(3, true, true).qmax, 3);
+  EXPECT_EQ(sq::int_range(4, true, false).qmin, -8);
+  EXPECT_EQ(sq::int_range(4, true, false).qmax, 7);
+  EXPECT_EQ(sq::int_range(4, false, false).qmin, 0);
+  EXPECT_EQ(sq::int_range(4, false, false).qmax, 15);
+}
+
+TEST(WeightQuantizer, ExactPerChannelGridsForEveryBitWidth) {
+  const auto w = random_weight();
+  for (int bits = 1; bits <= 8; ++bits) {
+    SCOPED_TRACE("bits " + std::to_string(bits));
+    sq::WeightQuantOptions o;
+    o.bits = bits;
+    sq::WeightQuantizer q(o, w.size(0));
+    const auto wq = q->forward(w).detach();
+    const auto s = q->scale(w).detach();
+    const auto codes = q->codes(w);
+    // w^ is exactly code * s_c, codes are integers in the narrow range.
+    EXPECT_TRUE(torch::equal(wq, codes * s.reshape({-1, 1, 1, 1})));
+    EXPECT_TRUE(torch::equal(codes, torch::round(codes)));
+    const double qmax = bits == 1 ? 1 : (1 << (bits - 1)) - 1;
+    EXPECT_LE(codes.abs().max().item<double>(), qmax);
+    if (bits == 1) EXPECT_EQ(codes.eq(0).sum().item<int64_t>(), 0);  // +-1 only
+    for (int64_t c = 0; c < w.size(0); ++c) {
+      auto levels = std::get<0>(torch::_unique(wq[c].flatten()));
+      EXPECT_LE(levels.numel(), bits == 1 ? 2 : (1 << bits) - 1);
+      if (bits >= 2) {
+        EXPECT_FLOAT_EQ(wq[c].abs().max().item<float>(), w[c].abs().max().item<float>());
+      } else {
+        EXPECT_FLOAT_EQ(s[c].item<float>(), w[c].abs().mean().item<float>());
+      }
+    }
+    if (bits >= 2) {
+      // libtorch's own per-channel fake quantization at the same scales.
+      const auto ref = torch::fake_quantize_per_channel_affine(w, s, torch::zeros({w.size(0)}, torch::kInt), 0,
+                                                               -static_cast<int64_t>(qmax), static_cast<int64_t>(qmax));
+      EXPECT_TRUE(torch::equal(wq, ref));
+    }
+  }
+}
+
+TEST(WeightQuantizer, BinarizedSignOfZeroIsPlusOneAndConstScale) {
+  sq::WeightQuantOptions o;
+  o.bits = 1;
+  o.binary = sq::BinaryScaleMode::Const;
+  sq::WeightQuantizer q(o, 2);
+  const auto w = torch::tensor({0.0f, -0.3f, 0.2f, 0.0f}).reshape({2, 2, 1, 1});
+  const auto wq = q->forward(w);
+  EXPECT_TRUE(torch::allclose(wq.flatten(), torch::tensor({0.1f, -0.1f, 0.1f, 0.1f})));
+}
+
+TEST(WeightQuantizer, StraightThroughAndLearnedScaleGradient) {
+  for (auto mode : {sq::WeightScaleMode::Stats, sq::WeightScaleMode::Learned}) {
+    sq::WeightQuantOptions o;
+    o.bits = 3;
+    o.scale = mode;
+    sq::WeightQuantizer q(o, 16);
+    auto w = random_weight().requires_grad_(true);
+    q->forward(w).sum().backward();
+    ASSERT_TRUE(w.grad().defined());
+    EXPECT_GT(w.grad().abs().sum().item<double>(), 0);
+    if (mode == sq::WeightScaleMode::Learned) {
+      auto s = q->named_parameters()["scale"];
+      ASSERT_TRUE(s.grad().defined());
+      EXPECT_GT(s.grad().abs().sum().item<double>(), 0);
+      // Initialized from the stats on first use.
+      EXPECT_TRUE(torch::allclose(s.detach(), std::get<0>(w.detach().abs().flatten(1).max(1)) / 3));
+    }
+  }
+}
+
+TEST(FakeQuant, RoundHalfToEvenAtExactTies) {
+  // s = 0.25 is exact, so x / s lands exactly on the halves.
+  const auto s = torch::tensor(0.25f);
+  const auto x = torch::tensor({0.125f, 0.375f, 0.625f, -0.125f, -0.375f, -0.625f});
+  const auto expect = torch::tensor({0.0f, 2.0f, 2.0f, 0.0f, -2.0f, -2.0f}) * 0.25f;
+  const IntRange r = sq::int_range(4, true, false);
+  EXPECT_TRUE(torch::equal(sq::fake_quant_per_tensor(x, s, r), expect));                    // fused kernel
+  EXPECT_TRUE(torch::equal(sq::fake_quant_per_tensor(x.to(torch::kDouble), s, r),          // libtorch ops
+                           expect.to(torch::kDouble)));
+  EXPECT_TRUE(torch::equal(sq::fake_quant_per_channel(x.reshape({6, 1}), s.expand({6}), r), expect.reshape({6, 1})));
+}
+
+TEST(FakeQuant, ClampsAndMatchesLibtorchPerTensor) {
+  torch::manual_seed(4);
+  const auto x = torch::randn({3, 5, 17, 19}) * 3;  // well beyond the range at this scale
+  const float s = 0.07f;
+  for (bool is_signed : {false, true}) {
+    const IntRange r = sq::int_range(4, is_signed, false);
+    const auto y = sq::fake_quant_per_tensor(x, torch::tensor(s), r);
+    EXPECT_TRUE(torch::equal(y, torch::fake_quantize_per_tensor_affine(x, s, 0, r.qmin, r.qmax)));
+    EXPECT_FLOAT_EQ(y.max().item<float>(), r.qmax * s);
+    EXPECT_FLOAT_EQ(y.min().item<float>(), r.qmin * s);
+  }
+}
+
+TEST(FakeQuant, StraightThroughInsideZeroOutsideAndLsqScaleGradient) {
+  const IntRange r = sq::int_range(2, false, false);  // codes 0..3
+  const double s0 = 0.5;
+  // x / s: -1 (below), 0.3, 1.2, 2.5 (tie, to even 2), 3 (edge, inside), 4 (above)
+  const std::vector<float> v = {-0.5f, 0.15f, 0.6f, 1.25f, 1.5f, 2.0f};
+  for (auto dtype : {torch::kFloat, torch::kDouble}) {  // fused kernel and libtorch ops
+    auto x = torch::tensor(v).to(dtype).requires_grad_(true);
+    auto s = torch::tensor(s0).to(dtype).requires_grad_(true);
+    auto y = sq::fake_quant_per_tensor(x, s, r);
+    EXPECT_TRUE(torch::allclose(y.detach(), torch::tensor({0.0, 0.0, 0.5, 1.0, 1.5, 1.5}).to(dtype)));
+    y.sum().backward();
+    EXPECT_TRUE(torch::equal(x.grad(), torch::tensor({0.0, 1.0, 1.0, 1.0, 1.0, 0.0}).to(dtype)));
+    // dy/ds: bound 0 below; q - x/s inside: (0-0.3) + (1-1.2) + (2-2.5) + (3-3); bound 3 above.
+    EXPECT_NEAR(s.grad().item<double>(), 0.0 - 0.3 - 0.2 - 0.5 + 0.0 + 3.0, 1e-6);
+  }
+}
+
+TEST(ActQuantizer, CalibrationSetsScaleFromPercentile) {
+  sq::ActQuantOptions o;
+  o.bits = 4;
+  sq::ActQuantizer q(o);
+  q->start_calibration();
+  const auto x = torch::arange(0, 100001, torch::kFloat) / 1000;  // 0..100
+  auto y = q->forward(x - 50);  // unsigned: ReLU'd while calibrating
+  EXPECT_EQ(y.min().item<float>(), 0.0f);
+  EXPECT_TRUE(q->finish_calibration());
+  // 99.999th percentile of max(x - 50, 0): rank 0.99999 * 100000 = 99999 -> 49.999.
+  EXPECT_NEAR(q->scale_value(), 49.999 / 15, 1e-5);
+  EXPECT_NEAR(sq::percentile(torch::arange(0, 100, torch::kFloat), 99), 98.01, 1e-4);
+}
+
+}  // namespace

@@ -1,0 +1,188 @@
+// The quantized Mobile-URSONet: structure from the bit-width config, shared residual
+// scales, checkpoint round trip, and the integer-exact engine against fake quant.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "models/ursonet.h"
+#include "quant/integer_engine.h"
+#include "quant/quant_backbone.h"
+#include "train/checkpoint.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+sq::ModelConfig small_config() {
+  sq::ModelConfig c;
+  c.width_mult = 0.5;
+  c.ori_bins = 4;
+  c.image_h = 64;
+  c.image_w = 80;
+  return c;
+}
+
+sq::BitWidthConfig bits_of(const std::string& preset, const sq::ModelConfig& c) {
+  return sq::BitWidthConfig::preset(preset, sq::LayerTable::build(c));
+}
+
+torch::Tensor pixels(int batch, const sq::ModelConfig& c, uint64_t seed) {
+  torch::manual_seed(seed);
+  return torch::randint(0, 256, {batch, 3, c.image_h, c.image_w}).to(torch::kFloat) / 255;
+}
+
+// Batch-norm statistics as a trained network has them (some gammas negative), then
+// calibrated activation scales: the integer engine must handle both directions.
+sq::MobileURSONet trained_like(const std::string& preset, const sq::ModelConfig& c) {
+  torch::manual_seed(11);
+  sq::MobileURSONet m(c, bits_of(preset, c));
+  {
+    torch::NoGradGuard g;
+    for (auto& mod : m->modules(false)) {
+      if (auto* bn = mod->as<torch::nn::BatchNorm2dImpl>()) {
+        bn->weight.copy_(torch::randn_like(bn->weight) * 0.5 + 0.6);
+        bn->bias.copy_(torch::randn_like(bn->bias) * 0.2);
+        bn->running_mean.copy_(torch::randn_like(bn->running_mean) * 0.1);
+        bn->running_var.copy_(torch::rand_like(bn->running_var) * 2 + 0.5);
+      }
+    }
+  }
+  m->eval();
+  sq::start_calibration(*m);
+  {
+    torch::NoGradGuard g;
+    m->forward(pixels(4, c, 1));
+  }
+  EXPECT_EQ(sq::finish_calibration(*m), static_cast<int>(sq::act_quantizers(*m).size()) - 1);  // all but the input
+  return m;
+}
+
+TEST(QuantModel, PaperConfigGivesTheBitsPerLayer) {
+  const auto c = small_config();
+  sq::MobileURSONet m(c, bits_of("paper", c));
+  std::vector<int> wbits;
+  for (auto& mod : m->modules(false))
+    if (auto* conv = mod->as<sq::QuantConv2dImpl>()) wbits.push_back(conv->weight_quant->bits());
+  ASSERT_EQ(wbits.size(), 52u);
+  EXPECT_EQ(wbits[0], 4);
+  EXPECT_EQ(wbits[1], 6);
+  EXPECT_EQ(wbits[2], 4);
+  for (size_t i = 3; i < wbits.size(); ++i) EXPECT_EQ(wbits[i], 3) << "layer " << i;
+  const auto acts = sq::act_quantizers(*m);
+  // input + 35 post-ReLU (every conv but the 17 projections) + 17 block + 1 before the last conv
+  ASSERT_EQ(acts.size(), 54u);
+  int input = 0, shared = 0;
+  for (const auto& q : acts) {
+    if (!q->options().learned) {
+      ++input;
+      EXPECT_EQ(q->options().bits, 8);
+      EXPECT_DOUBLE_EQ(q->scale_value(), static_cast<double>(1.0f / 255));
+    } else {
+      EXPECT_EQ(q->options().bits, 4);
+      shared += q->options().is_signed;
+    }
+  }
+  EXPECT_EQ(input, 1);
+  EXPECT_EQ(shared, 18);
+  // Float32 weights load by name: the quantized model has every float tensor.
+  sq::MobileURSONet f(c);
+  auto qp = m->named_parameters(true);
+  for (const auto& p : f->named_parameters(true)) EXPECT_NE(qp.find(p.key()), nullptr) << p.key();
+}
+
+TEST(QuantModel, BothAddendsOfEveryResidualAddShareOneScale) {
+  const auto c = small_config();
+  auto m = trained_like("w4a4", c);
+  torch::NoGradGuard g;
+  auto x = pixels(2, c, 2);
+  int residual_blocks = 0;
+  for (const auto& child : m->features->children()) {
+    if (auto* block = child->as<sq::QuantInvertedResidualImpl>()) {
+      if (block->residual) {
+        ++residual_blocks;
+        const double s = block->shared_quant->scale_value();
+        const auto xq = block->shared_quant->forward(x);
+        const auto yq = block->shared_quant->forward(block->conv->forward(xq));
+        for (const auto& t : {xq, yq}) {
+          const auto codes = t.to(torch::kDouble) / s;
+          EXPECT_LT((codes - codes.round()).abs().max().item<double>(), 1e-3);
+          EXPECT_GT(codes.abs().max().item<double>(), 1);  // not all zero
+        }
+        EXPECT_TRUE(torch::equal(block->forward(x), xq + yq));
+      }
+    }
+    x = child->as<sq::QuantInvertedResidualImpl>() ? child->as<sq::QuantInvertedResidualImpl>()->forward(x)
+                                                   : child->as<sq::ConvNormActImpl>()->forward(x);
+  }
+  EXPECT_EQ(residual_blocks, 10);  // MobileNetV2's residual blocks
+}
+
+TEST(QuantModel, CheckpointRoundTripGivesIdenticalOutputs) {
+  const auto c = small_config();
+  for (const std::string preset : {"paper", "w1a2"}) {
+    auto m = trained_like(preset, c);
+    const std::string path = (fs::temp_directory_path() / ("sq_quant_ckpt_" + preset + ".pt")).string();
+    sq::CheckpointMeta meta;
+    meta.model = c;
+    sq::save_checkpoint(path, m, meta);
+    auto loaded = sq::load_checkpoint(path);
+    EXPECT_EQ(loaded.meta.bits, m->bits().to_json());
+    ASSERT_TRUE(loaded.model->quantized());
+    loaded.model->eval();
+    torch::NoGradGuard g;
+    const auto x = pixels(2, c, 3);
+    auto [la, pa] = m->forward(x);
+    auto [lb, pb] = loaded.model->forward(x);
+    EXPECT_TRUE(torch::equal(la, lb)) << preset;
+    EXPECT_TRUE(torch::equal(pa, pb)) << preset;
+  }
+}
+
+TEST(IntegerEngine, MatchesFakeQuantAlmostAlwaysAndGivesTheSamePoses) {
+  const auto c = small_config();
+  for (const std::string preset : {"int8", "paper"}) {
+    auto m = trained_like(preset, c);
+    const auto x = pixels(4, c, 4);
+    const sq::QuantTensor fake = sq::fake_quant_backbone(*m, x);
+    const sq::QuantTensor exact = sq::integer_backbone(*m, x);
+    ASSERT_EQ(fake.codes.sizes(), exact.codes.sizes());
+    EXPECT_EQ(fake.scale, exact.scale);
+    EXPECT_TRUE(torch::equal(exact.codes, exact.codes.round()));
+    const int64_t n = exact.codes.numel();
+    const int64_t differ = fake.codes.ne(exact.codes).sum().item<int64_t>();
+    const double rate = static_cast<double>(differ) / n;
+    std::printf("[%s] integer engine vs fake quant: %lld of %lld backbone output codes differ (%.2e), "
+                "%lld distinct codes\n", preset.c_str(), static_cast<long long>(differ), static_cast<long long>(n),
+                rate, static_cast<long long>(std::get<0>(torch::_unique(exact.codes)).numel()));
+    RecordProperty("differ_" + preset, std::to_string(differ) + "/" + std::to_string(n));
+    EXPECT_LT(rate, 1e-3) << preset;
+    EXPECT_GT(std::get<0>(torch::_unique(exact.codes)).numel(), 3);
+    // Heads on either output: the poses agree.
+    torch::NoGradGuard g;
+    auto [lf, pf] = m->heads(sq::backbone_features(*m, x, sq::Engine::Torch));
+    auto [li, pi] = m->heads(sq::backbone_features(*m, x, sq::Engine::Integer));
+    EXPECT_TRUE(torch::allclose(pf, pi, 1e-3, 1e-3));
+    EXPECT_TRUE(torch::equal(lf.argmax(1), li.argmax(1)));
+  }
+}
+
+TEST(IntegerEngine, RequantizerIsMonotoneAndRoundsHalfToEven) {
+  sq::Requantizer r;
+  r.a = {0.5, -0.5};
+  r.b = {0.0, 0.25};
+  r.out_scale = 1.0;
+  r.range = sq::int_range(4, false, false);
+  // channel 0: acc 1 -> 0.5 -> 0 (tie to even), acc 3 -> 1.5 -> 2, acc 100 -> 15 (clamped)
+  EXPECT_EQ(r.apply_one(0, 1), 0);
+  EXPECT_EQ(r.apply_one(0, 3), 2);
+  EXPECT_EQ(r.apply_one(0, 100), 15);
+  // channel 1 (negative gamma): decreasing in acc, clamped at 0
+  EXPECT_EQ(r.apply_one(1, -4.5), 2);  // 2.25 + 0.25 = 2.5 -> 2
+  EXPECT_EQ(r.apply_one(1, 10), 0);
+  const auto acc = torch::tensor({1.0, 3.0, 100.0, -4.5, 10.0, 0.0}, torch::kDouble).reshape({1, 2, 3});
+  const auto out = r.apply(acc);
+  EXPECT_TRUE(torch::equal(out, torch::tensor({0.0, 2.0, 15.0, 2.0, 0.0, 0.0}, torch::kDouble).reshape({1, 2, 3})));
+}
+
+}  // namespace
