@@ -89,6 +89,25 @@ TEST(BitWidthConfig, BadConfigsNameKeyValueAndAllowed) {
   EXPECT_THAT(bad(j), HasSubstr("twice"));
 }
 
+TEST(BitWidthConfig, ScaleModeKeysAreValidatedAndRoundTrip) {
+  auto j = base();
+  j["weight_scale"] = "learned";
+  j["binary_scale"] = "const";
+  auto c = sq::BitWidthConfig::from_json(j, table(), "cfg.json");
+  EXPECT_EQ(c.weight_scale(), sq::WeightScaleMode::Learned);
+  EXPECT_EQ(c.binary_scale(), sq::BinaryScaleMode::Const);
+  auto again = sq::BitWidthConfig::from_json(c.to_json(), table(), "round trip");
+  EXPECT_EQ(again.weight_scale(), sq::WeightScaleMode::Learned);
+  EXPECT_EQ(again.binary_scale(), sq::BinaryScaleMode::Const);
+  j["weight_scale"] = "minmax";
+  EXPECT_THAT(error_of([&] { sq::BitWidthConfig::from_json(j, table(), "cfg.json"); }),
+              AllOf(HasSubstr("cfg.json"), HasSubstr("\"minmax\""), HasSubstr("stats, learned")));
+  j = base();
+  j["binary_scale"] = 0.1;
+  EXPECT_THAT(error_of([&] { sq::BitWidthConfig::from_json(j, table(), "cfg.json"); }),
+              AllOf(HasSubstr("binary_scale 0.1"), HasSubstr("mean, const")));
+}
+
 TEST(BitWidthConfig, NotJsonFileNamesIt) {
   const std::string path = testing::TempDir() + "sq_not_json.json";
   sq::write_file_atomic(path, "{weight_bits: 4");

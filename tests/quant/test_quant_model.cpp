@@ -23,8 +23,14 @@ sq::ModelConfig small_config() {
   return c;
 }
 
+// A preset, or "learned": 4-bit weights with learned scales.
 sq::BitWidthConfig bits_of(const std::string& preset, const sq::ModelConfig& c) {
-  return sq::BitWidthConfig::preset(preset, sq::LayerTable::build(c));
+  const auto table = sq::LayerTable::build(c);
+  if (preset != "learned") return sq::BitWidthConfig::preset(preset, table);
+  const nlohmann::json j = {{"format", sq::BitWidthConfig::kFormat},
+                            {"default", {{"weight_bits", 4}, {"act_bits", 4}}},
+                            {"weight_scale", "learned"}};
+  return sq::BitWidthConfig::from_json(j, table, "learned");
 }
 
 torch::Tensor pixels(int batch, const sq::ModelConfig& c, uint64_t seed) {
@@ -120,7 +126,7 @@ TEST(QuantModel, BothAddendsOfEveryResidualAddShareOneScale) {
 
 TEST(QuantModel, CheckpointRoundTripGivesIdenticalOutputs) {
   const auto c = small_config();
-  for (const std::string preset : {"paper", "w1a2"}) {
+  for (const std::string preset : {"paper", "w1a2", "learned"}) {
     auto m = trained_like(preset, c);
     const std::string path = (fs::temp_directory_path() / ("sq_quant_ckpt_" + preset + ".pt")).string();
     sq::CheckpointMeta meta;
