@@ -13,5 +13,7 @@ int eval(int argc, char** argv);
 int predict(int argc, char** argv);
 int score(int argc, char** argv);
 int bench(int argc, char** argv);
+int sensitivity(int argc, char** argv);
+int allocate(int argc, char** argv);
 
 }  // namespace sq::cli

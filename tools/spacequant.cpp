@@ -20,16 +20,18 @@ const Command kCommands[] = {
     {"synth", sq::cli::synth, "render a synthetic SPEED-layout dataset"},
     {"info", sq::cli::info, "print the layer table"},
     {"import", sq::cli::import_weights, "convert a PyTorch state dict into a checkpoint"},
-    {"train", sq::cli::train, "train Mobile-URSONet (Float32)"},
+    {"train", sq::cli::train, "train Mobile-URSONet (Float32, or QAT with --bits)"},
     {"eval", sq::cli::eval, "evaluate a checkpoint (ESA metrics)"},
     {"predict", sq::cli::predict, "write a Kelvins submission CSV"},
     {"score", sq::cli::score, "score a submission CSV against labels"},
+    {"sensitivity", sq::cli::sensitivity, "layer sensitivity sweep: run, merge, plot"},
+    {"allocate", sq::cli::allocate, "bit-width config from a sensitivity sweep"},
     {"bench", sq::cli::bench, "benchmarks: train-step, infer, loader (JSON)"},
 };
 
 void usage() {
   std::fprintf(stderr, "usage: spacequant <command> [options]   (spacequant <command> --help)\n\ncommands:\n");
-  for (const auto& c : kCommands) std::fprintf(stderr, "  %-10s %s\n", c.name, c.help);
+  for (const auto& c : kCommands) std::fprintf(stderr, "  %-12s %s\n", c.name, c.help);
 }
 
 }  // namespace

@@ -1,0 +1,189 @@
+#include "sensitivity/plot.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "util/error.h"
+#include "util/fs.h"
+
+namespace sq {
+
+namespace {
+
+const cv::Scalar kInk(40, 40, 40), kGrid(225, 225, 225), kBaseline(40, 40, 200);
+const cv::Scalar kSeries[] = {{180, 110, 30}, {40, 150, 40}, {30, 120, 220}, {150, 60, 150}};
+
+// One axis: a linear or log10 map from data to pixels, and its ticks.
+struct Axis {
+  double lo, hi;
+  bool log;
+  int p0, p1;  // pixel positions of lo and hi
+  double to_px(double v) const {
+    const double a = log ? std::log10(lo) : lo, b = log ? std::log10(hi) : hi, x = log ? std::log10(v) : v;
+    return p0 + (x - a) / (b - a) * (p1 - p0);
+  }
+  std::vector<double> ticks() const {
+    std::vector<double> t;
+    if (log) {
+      for (double d = std::pow(10, std::floor(std::log10(lo))); d <= hi * 1.0001; d *= 10)
+        if (d >= lo * 0.9999) t.push_back(d);
+      return t;
+    }
+    const double raw = (hi - lo) / 6, mag = std::pow(10, std::floor(std::log10(raw)));
+    const double step = raw / mag < 2 ? 2 * mag : raw / mag < 5 ? 5 * mag : 10 * mag;
+    for (double v = std::ceil(lo / step) * step; v <= hi + 1e-9 * step; v += step) t.push_back(v);
+    return t;
+  }
+};
+
+// Log ticks as powers of ten; linear ticks with as many decimals as their spacing needs.
+std::string tick_label(double v, bool log, double spacing) {
+  char buf[32];
+  if (log) {
+    std::snprintf(buf, sizeof buf, "1e%d", static_cast<int>(std::lround(std::log10(v))));
+  } else {
+    const int decimals = std::clamp(static_cast<int>(std::ceil(-std::log10(spacing) - 1e-9)), 0, 6);
+    std::snprintf(buf, sizeof buf, "%.*f", decimals, std::abs(v) < 0.5 * spacing ? 0.0 : v);
+  }
+  return buf;
+}
+
+void text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5, int align = 0) {
+  int base = 0;
+  const cv::Size sz = cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
+  if (align == 1) at.x -= sz.width / 2;  // centred
+  if (align == 2) at.x -= sz.width;      // right-aligned
+  cv::putText(img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, kInk, 1, cv::LINE_AA);
+}
+
+void plot_one(const std::string& path, const std::string& title, const std::string& xlabel,
+              const std::vector<SweepRow>& rows, double (*x_of)(const SweepRow&), bool log_x) {
+  cv::Mat img(kPlotHeight, kPlotWidth, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int left = 90, right = kPlotWidth - 30, top = 50, bottom = kPlotHeight - 70;
+  std::vector<const SweepRow*> points;
+  const SweepRow* baseline = nullptr;
+  for (const auto& r : rows) {
+    if (r.is_baseline()) {
+      if (!baseline) baseline = &r;
+    } else if (!log_x || x_of(r) > 0) {
+      points.push_back(&r);
+    }
+  }
+  double xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
+  for (const auto* r : points) {
+    xlo = std::min(xlo, x_of(*r));
+    xhi = std::max(xhi, x_of(*r));
+    ylo = std::min(ylo, r->esa_score);
+    yhi = std::max(yhi, r->esa_score);
+  }
+  if (baseline) {
+    ylo = std::min(ylo, baseline->esa_score);
+    yhi = std::max(yhi, baseline->esa_score);
+  }
+  if (points.empty()) xlo = log_x ? 1 : 0, xhi = log_x ? 10 : 1;
+  if (ylo > yhi) ylo = 0, yhi = 1;
+  if (log_x) {
+    xlo = std::pow(10, std::floor(std::log10(xlo)));
+    xhi = std::pow(10, std::ceil(std::log10(xhi * 1.0001)));
+  } else {
+    const double pad = std::max(0.5, 0.03 * (xhi - xlo));
+    xlo -= pad, xhi += pad;
+  }
+  const double ypad = std::max(1e-3, 0.08 * (yhi - ylo));
+  ylo -= ypad, yhi += ypad;
+  const Axis ax{xlo, xhi, log_x, left, right}, ay{ylo, yhi, false, bottom, top};
+
+  const auto xt = ax.ticks(), yt = ay.ticks();
+  const double xs = xt.size() > 1 ? xt[1] - xt[0] : 1, ys = yt.size() > 1 ? yt[1] - yt[0] : 1;
+  for (double t : xt) {
+    const int px = static_cast<int>(std::lround(ax.to_px(t)));
+    cv::line(img, {px, top}, {px, bottom}, kGrid, 1);
+    cv::line(img, {px, bottom}, {px, bottom + 5}, kInk, 1);
+    text(img, tick_label(t, log_x, xs), {px, bottom + 22}, 0.45, 1);
+  }
+  for (double t : yt) {
+    const int py = static_cast<int>(std::lround(ay.to_px(t)));
+    cv::line(img, {left, py}, {right, py}, kGrid, 1);
+    cv::line(img, {left - 5, py}, {left, py}, kInk, 1);
+    text(img, tick_label(t, false, ys), {left - 8, py + 5}, 0.45, 2);
+  }
+  cv::rectangle(img, {left, top}, {right, bottom}, kInk, 1);
+  text(img, title, {kPlotWidth / 2, 30}, 0.65, 1);
+  text(img, xlabel, {(left + right) / 2, kPlotHeight - 25}, 0.55, 1);
+  // Vertical y label: draw on a small image and rotate.
+  {
+    cv::Mat label(30, bottom - top, CV_8UC3, cv::Scalar(255, 255, 255));
+    text(label, "ESA score (validation)", {label.cols / 2, 20}, 0.55, 1);
+    cv::rotate(label, label, cv::ROTATE_90_COUNTERCLOCKWISE);
+    label.copyTo(img(cv::Rect(15, top, label.cols, label.rows)));
+  }
+  if (baseline) {
+    const int py = static_cast<int>(std::lround(ay.to_px(baseline->esa_score)));
+    for (int x = left; x < right; x += 14) cv::line(img, {x, py}, {std::min(x + 8, right), py}, kBaseline, 2);
+    text(img, "baseline " + baseline->base, {right - 6, py - 8}, 0.45, 2);
+  }
+  std::map<std::string, int> series;
+  for (const auto* r : points) {
+    const int s = series.emplace(r->probe, static_cast<int>(series.size())).first->second;
+    const cv::Point p(static_cast<int>(std::lround(ax.to_px(x_of(*r)))),
+                      static_cast<int>(std::lround(ay.to_px(r->esa_score))));
+    cv::circle(img, p, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
+    if (!log_x) text(img, std::to_string(r->layer), {p.x, p.y - 9}, 0.35, 1);
+  }
+  int ly = top + 20;
+  for (const auto& [probe, s] : series) {
+    cv::circle(img, {left + 20, ly - 5}, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
+    text(img, "probe " + probe, {left + 32, ly}, 0.45);
+    ly += 20;
+  }
+  SQ_CHECK(cv::imwrite(path + ".tmp.png", img), "cannot write '" << path << "'");
+  std::rename((path + ".tmp.png").c_str(), path.c_str());
+}
+
+}  // namespace
+
+std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<SweepRow>& rows) {
+  SQ_CHECK(!rows.empty(), "sensitivity plot: '" << results_path(dir) << "' has no rows");
+  const std::vector<std::string> paths = {join_path(dir, "esa_vs_index.png"), join_path(dir, "esa_vs_params.png"),
+                                          join_path(dir, "esa_vs_macs.png")};
+  plot_one(paths[0], "Sensitivity: ESA score with one layer probed", "layer index", rows,
+           [](const SweepRow& r) { return static_cast<double>(r.layer); }, false);
+  plot_one(paths[1], "Sensitivity vs layer size", "weight parameters of the layer (log)", rows,
+           [](const SweepRow& r) { return static_cast<double>(r.params); }, true);
+  plot_one(paths[2], "Sensitivity vs layer compute", "MACs of the layer (log)", rows,
+           [](const SweepRow& r) { return static_cast<double>(r.macs); }, true);
+  return paths;
+}
+
+void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows) {
+  std::map<std::string, double> baseline;  // by base config
+  for (const auto& r : rows)
+    if (r.is_baseline() && !baseline.count(r.base)) baseline[r.base] = r.esa_score;
+  std::vector<const SweepRow*> layers;
+  for (const auto& r : rows)
+    if (!r.is_baseline()) layers.push_back(&r);
+  auto delta = [&](const SweepRow& r) { return baseline.count(r.base) ? r.esa_score - baseline[r.base] : r.esa_score; };
+  std::stable_sort(layers.begin(), layers.end(), [&](auto* a, auto* b) { return delta(*a) > delta(*b); });
+  std::ostringstream os;
+  os << "# Layer sensitivity\n\n";
+  for (const auto& [base, esa] : baseline) os << "Baseline `" << base << "`: ESA " << esa << "\n\n";
+  os << "Layers ranked by the ESA score their probe costs (run ESA - baseline ESA), most sensitive first.\n\n";
+  os << "| rank | layer | name | role | params | MACs | probe | ESA | delta | e_q (deg) | e_t (m) |\n";
+  os << "|---|---|---|---|---|---|---|---|---|---|---|\n";
+  char buf[256];
+  int rank = 1;
+  for (const auto* r : layers) {
+    std::snprintf(buf, sizeof buf, "| %d | %d | %s | %s | %lld | %lld | %s | %.4f | %+.4f | %.2f | %.3f |\n", rank++,
+                  r->layer, r->name.c_str(), r->role.c_str(), static_cast<long long>(r->params),
+                  static_cast<long long>(r->macs), r->probe.c_str(), r->esa_score, delta(*r), r->e_q_deg, r->e_t_m);
+    os << buf;
+  }
+  write_file_atomic(path, os.str());
+}
+
+}  // namespace sq

@@ -1,0 +1,20 @@
+// Figures and report of a sweep (the paper's Figure 3), drawn with OpenCV:
+//   DIR/esa_vs_index.png, DIR/esa_vs_params.png (log x), DIR/esa_vs_macs.png (log x):
+//   one point per layer run (one colour per probe), the baseline as a dashed line;
+//   DIR/report.md: layers ranked by how much the probe costs in ESA score.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "sensitivity/results.h"
+
+namespace sq {
+
+constexpr int kPlotWidth = 960, kPlotHeight = 600;
+
+// Writes the three PNGs and returns their paths.
+std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<SweepRow>& rows);
+void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows);
+
+}  // namespace sq

@@ -1,0 +1,49 @@
+// Sweep results (SPEC section 7): one JSON line per finished run in DIR/results.jsonl.
+// Appends take an exclusive lock and write the whole line in one write() + fsync, so
+// concurrent shards never interleave and a killed process loses at most its own
+// unfinished line, which readers skip.
+#pragma once
+
+#include <cstdint>
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+#include <vector>
+
+namespace sq {
+
+// What a sweep run changes in its one layer: "weight:B" (B = 1 binarized) or "act:B".
+struct Probe {
+  enum class Kind { Weight, Act } kind = Kind::Weight;
+  int bits = 1;
+  std::string str() const;
+  static Probe parse(const std::string& text);  // errors name the value and the forms
+};
+
+struct SweepRow {
+  int layer = -1;  // -1: the baseline run of the base config
+  std::string name = "baseline", role = "baseline";
+  int64_t params = 0, macs = 0;
+  std::string probe = "none";  // "weight:1"...; "none" for the baseline
+  std::string base = "int8";   // the base bit-width config
+  double esa_score = 0, e_q_deg = 0, e_t_m = 0;
+  int epochs = 0;
+  double seconds = 0;
+
+  bool is_baseline() const { return layer < 0; }
+  std::string key() const;  // identity of the run: layer, probe and base
+};
+
+nlohmann::json sweep_row_to_json(const SweepRow& r);
+SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where);
+
+// DIR/results.jsonl, or the file itself when `path` ends in .jsonl.
+std::string results_path(const std::string& dir_or_file);
+// Every complete row, first occurrence of each key, in file order. A line that does
+// not parse (a run killed while writing) is skipped with a warning on stderr.
+std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file);
+void append_sweep_result(const std::string& dir, const SweepRow& row);
+
+// results.csv: layer,name,role,params,macs,probe,base,esa_score,e_q_deg,e_t_m,epochs,seconds
+void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows);
+
+}  // namespace sq

@@ -1,0 +1,170 @@
+// Allocation (exact under the budget, the paper's rule) and the sweep's figures.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <random>
+
+#include "sensitivity/allocate.h"
+#include "sensitivity/plot.h"
+#include "support/test_support.h"
+#include "util/fs.h"
+
+#include <filesystem>
+
+namespace {
+
+const sq::LayerTable& table() {
+  static const sq::LayerTable t = sq::LayerTable::build(sq::ModelConfig{});
+  return t;
+}
+
+// A baseline and one weight:1 row per layer with the given ESA deltas.
+std::vector<sq::SweepRow> sweep_with_deltas(const std::vector<double>& delta) {
+  std::vector<sq::SweepRow> rows(1);
+  rows[0].esa_score = 0.5;
+  for (const auto& l : table().layers()) {
+    sq::SweepRow r;
+    r.layer = l.index;
+    r.name = l.name;
+    r.role = sq::layer_role_name(l.role);
+    r.params = l.params;
+    r.macs = l.macs;
+    r.probe = "weight:1";
+    r.esa_score = 0.5 + delta[l.index];
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+TEST(Allocate, PaperPolicyReproducesThePaperPreset) {
+  std::vector<double> delta(52, 0.01);
+  delta[1] = 2.0;  // first depthwise: the most sensitive in the paper's sweep
+  delta[0] = 1.0;
+  delta[2] = 0.8;
+  delta[30] = 0.02;
+  const auto costs = sq::layer_costs(sweep_with_deltas(delta), table());
+  const auto a = sq::allocate_paper(costs, table());
+  EXPECT_EQ(a.config.to_json(), sq::BitWidthConfig::preset("paper", table()).to_json());
+}
+
+TEST(Allocate, PredictedLossFollowsTheMeasurementsAndTheNoiseModel) {
+  sq::LayerCost c;
+  c.delta_at = {{1, 0.3}, {4, 0.05}};
+  EXPECT_DOUBLE_EQ(sq::predicted_loss(c, 1), 0.3);
+  EXPECT_DOUBLE_EQ(sq::predicted_loss(c, 4), 0.05);
+  EXPECT_DOUBLE_EQ(sq::predicted_loss(c, 8), 0.0);
+  auto noise = [](int b) { return std::pow(4.0, -b) - std::pow(4.0, -8); };
+  EXPECT_DOUBLE_EQ(sq::predicted_loss(c, 3), 0.3 * noise(3) / noise(1));
+  EXPECT_DOUBLE_EQ(sq::predicted_loss(c, 6), 0.05 * noise(6) / noise(4));
+}
+
+TEST(Allocate, BudgetSolverIsOptimalAndWithinBudget) {
+  // Five free layers (the rest pinned at 8 bits): brute force over 4^5 assignments.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const std::vector<int> cand = {3, 4, 6, 8};
+  const std::vector<int> free_layers = {0, 1, 2, 17, 51};
+  for (int trial = 0; trial < 6; ++trial) {
+    std::vector<double> delta(52);
+    for (auto& d : delta) d = u(rng);
+    const auto costs = sq::layer_costs(sweep_with_deltas(delta), table());
+    std::vector<int> fixed(52, 8);
+    int64_t pinned = 0, free_max = 0;
+    for (int i : free_layers) fixed[i] = 0;
+    for (int i = 0; i < 52; ++i) (fixed[i] ? pinned : free_max) += costs[i].params * (fixed[i] ? 8 : 8);
+    // Budgets between the smallest and the largest free allocation.
+    const double kbits = (pinned + (0.4 + 0.1 * trial) * free_max) / 1000.0;
+    const auto a = sq::allocate_budget(costs, table(), kbits, cand, 4, fixed);
+    EXPECT_LE(a.weight_kbits, kbits + 1e-9);
+    double best = 1e300;
+    for (int code = 0; code < 1024; ++code) {
+      double loss = 0, bits = static_cast<double>(pinned);
+      for (int k = 0, c = code; k < 5; ++k, c /= 4) {
+        const int b = cand[c % 4];
+        loss += sq::predicted_loss(costs[free_layers[k]], b);
+        bits += static_cast<double>(costs[free_layers[k]].params) * b;
+      }
+      if (bits <= kbits * 1000 + 1e-6) best = std::min(best, loss);
+    }
+    EXPECT_NEAR(a.predicted_loss, best, 1e-12) << "trial " << trial;
+    for (int i = 0; i < 52; ++i)
+      if (fixed[i]) EXPECT_EQ(a.weight_bits[i], 8);
+  }
+  // The whole network free: still within budget, and more budget never predicts worse.
+  std::vector<double> delta(52, 0.1);
+  const auto costs = sq::layer_costs(sweep_with_deltas(delta), table());
+  double prev = 1e300;
+  for (double kbits : {7000.0, 9000.0, 14000.0}) {
+    const auto a = sq::allocate_budget(costs, table(), kbits, cand);
+    EXPECT_LE(a.weight_kbits, kbits);
+    EXPECT_LE(a.predicted_loss, prev + 1e-12);
+    prev = a.predicted_loss;
+  }
+  EXPECT_THAT(sq::test::error_of([&] { sq::allocate_budget(costs, table(), 10.0, cand); }),
+              ::testing::HasSubstr("below the smallest"));
+}
+
+TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
+  const std::string dir = testing::TempDir() + "sq_sweep_plot";
+  std::filesystem::create_directories(dir);
+  std::vector<double> delta(52);
+  for (int i = 0; i < 52; ++i) delta[i] = 0.5 / (1 + i);
+  auto rows = sweep_with_deltas(delta);
+  for (const auto& p : sq::plot_sweep(dir, rows)) {
+    cv::Mat img = cv::imread(p, cv::IMREAD_COLOR);
+    ASSERT_FALSE(img.empty()) << p;
+    EXPECT_EQ(img.cols, sq::kPlotWidth);
+    EXPECT_EQ(img.rows, sq::kPlotHeight);
+    EXPECT_GT(cv::countNonZero(img.reshape(1) < 128), 1000) << p;  // axes, text and points drawn
+  }
+  for (const auto& r : rows) sq::append_sweep_result(dir, r);
+  const auto back = sq::read_sweep_results(dir);
+  ASSERT_EQ(back.size(), rows.size());
+  sq::write_sweep_csv(dir + "/results.csv", back);
+  std::ifstream in(dir + "/results.csv");
+  std::string header, line;
+  std::getline(in, header);
+  EXPECT_EQ(header, "layer,name,role,params,macs,probe,base,esa_score,e_q_deg,e_t_m,epochs,seconds");
+  int n = 0;
+  while (std::getline(in, line)) {
+    if (n == 2) EXPECT_THAT(line, ::testing::StartsWith("1,features.1.conv.0.0,depthwise,288,"));
+    ++n;
+  }
+  EXPECT_EQ(n, 53);
+  sq::write_sweep_report(dir + "/report.md", back);
+  EXPECT_THAT(sq::read_text_file(dir + "/report.md"), ::testing::HasSubstr("| 1 | 0 | features.0.0 |"));
+}
+
+}  // namespace
+
+namespace {
+
+TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
+  const std::string dir = testing::TempDir() + "sq_alloc_cli";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  std::vector<double> delta(52, 0.01);
+  delta[1] = 2.0, delta[0] = 1.0, delta[2] = 0.8;
+  for (const auto& r : sweep_with_deltas(delta)) sq::append_sweep_result(dir, r);
+  auto paper = sq::test::run_cli("allocate --sensitivity " + dir + " --policy paper --out " + dir + "/p.json");
+  ASSERT_EQ(paper.rc, 0) << paper.output;
+  EXPECT_EQ(sq::read_json_file(dir + "/p.json"), sq::BitWidthConfig::preset("paper", table()).to_json());
+  auto budget = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --budget-of paper --out " + dir +
+                                  "/b.json");
+  ASSERT_EQ(budget.rc, 0) << budget.output;
+  const auto b = sq::BitWidthConfig::load(dir + "/b.json", table());
+  EXPECT_LE(sq::weight_kbits(b, table()), sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table()));
+  EXPECT_THAT(budget.output, ::testing::HasSubstr("predicted ESA loss"));
+  // A sweep that misses layers needs --allow-partial.
+  const std::string part = dir + "/part.jsonl";
+  auto rows = sweep_with_deltas(delta);
+  for (size_t k = 0; k < 10; ++k) sq::append_sweep_result(part, rows[k]);
+  auto missing = sq::test::run_cli("allocate --sensitivity " + part + " --policy paper --out " + dir + "/m.json");
+  EXPECT_NE(missing.rc, 0);
+  EXPECT_THAT(missing.output, ::testing::HasSubstr("9,10,11"));
+}
+
+}  // namespace

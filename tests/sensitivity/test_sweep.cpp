@@ -1,0 +1,137 @@
+// The sensitivity sweep: rows of the right layers with the table's params/MACs, restart
+// after kill -9 without redoing or losing a run, concurrent shards into one directory.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <thread>
+
+#include "models/layer_table.h"
+#include "sensitivity/sweep.h"
+#include "sweep_fixture.h"
+#include "train/checkpoint.h"
+#include "util/fs.h"
+
+using namespace sq::test;
+
+namespace {
+
+int count_lines(const std::string& path) {
+  std::ifstream in(path);
+  std::string line;
+  int n = 0;
+  while (std::getline(in, line)) n += !line.empty();
+  return n;
+}
+
+std::map<std::string, sq::SweepRow> by_key(const std::vector<sq::SweepRow>& rows) {
+  std::map<std::string, sq::SweepRow> m;
+  for (const auto& r : rows) m[r.key()] = r;
+  return m;
+}
+
+}  // namespace
+
+TEST(Sweep, ThreeLayersGiveBaselinePlusThreeRowsFromTheLayerTable) {
+  sq::SweepConfig c;
+  c.out = fresh_dir("sq_sweep_three");
+  c.init = tiny_float_checkpoint();
+  c.layers = {0, 7, 51};
+  c.train = tiny_config("");
+  c.train.epochs = 1;
+  c.train.augment = false;
+  c.train.calib_steps = 1;
+  const auto s = sq::run_sweep(c);
+  EXPECT_EQ(s.ran, 4);
+  ASSERT_EQ(s.rows.size(), 4u);
+  EXPECT_TRUE(s.rows[0].is_baseline());
+  const auto table = sq::LayerTable::build(sq::read_checkpoint_meta(c.init).model);
+  for (size_t k = 1; k < 4; ++k) {
+    const auto& r = s.rows[k];
+    const auto& l = table.at(c.layers[k - 1]);
+    EXPECT_EQ(r.layer, l.index);
+    EXPECT_EQ(r.name, l.name);
+    EXPECT_EQ(r.role, sq::layer_role_name(l.role));
+    EXPECT_EQ(r.params, l.params);
+    EXPECT_EQ(r.macs, l.macs);
+    EXPECT_EQ(r.probe, "weight:1");
+    EXPECT_EQ(r.epochs, 1);
+  }
+  for (const auto& r : s.rows) {
+    EXPECT_TRUE(std::isfinite(r.esa_score) && r.esa_score > 0) << r.key();
+    EXPECT_TRUE(std::isfinite(r.e_q_deg) && std::isfinite(r.e_t_m)) << r.key();
+    EXPECT_GT(r.seconds, 0);
+  }
+  // Checkpoints of recorded runs are removed; the bit-width config of each run is kept.
+  EXPECT_FALSE(sq::file_exists(c.out + "/runs/layer7_w1/best.pt"));
+  const auto bits = sq::read_json_file(c.out + "/configs/layer7_w1.json");
+  EXPECT_EQ(bits["layers"][table.at(7).name]["weight_bits"], 1);
+  EXPECT_EQ(bits["layers"][table.at(8).name]["weight_bits"], 8);
+  // A second call has nothing to do.
+  EXPECT_EQ(sq::run_sweep(c).ran, 0);
+}
+
+TEST(Sweep, RestartAfterKillKeepsFinishedRowsAndRunsEachLayerOnce) {
+  const std::string out = fresh_dir("sq_sweep_kill");
+  const std::string args = tiny_sweep_args(out, "0-5");
+  const std::string pid_file = out + ".pid";
+  ASSERT_EQ(run_shell("(" + std::string(SPACEQUANT_CLI_PATH) + " " + args + " > " + out + ".log 2>&1 & echo $! > " +
+                      pid_file + ")")
+                .rc,
+            0);
+  const int pid = std::stoi(sq::read_text_file(pid_file));
+  const std::string results = out + "/results.jsonl";
+  // Kill -9 as soon as three runs (baseline + 2 layers) are recorded.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+  while (count_lines(results) < 3 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ::kill(pid, SIGKILL);
+  run_shell("while kill -0 " + std::to_string(pid) + " 2>/dev/null; do sleep 0.05; done");
+  const auto before = sq::read_sweep_results(out);
+  ASSERT_GE(before.size(), 3u);
+  ASSERT_LT(before.size(), 7u) << "the sweep finished before it could be killed";
+
+  auto r = run_cli(args);
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(r.output, ::testing::HasSubstr(std::to_string(before.size()) + " already in"));
+  const auto after = sq::read_sweep_results(out);
+  EXPECT_EQ(after.size(), 7u);
+  EXPECT_EQ(count_lines(results), 7);  // nothing run twice
+  const auto a = by_key(after);
+  for (const auto& b : before) {  // the finished rows are kept as they were
+    ASSERT_TRUE(a.count(b.key())) << b.key();
+    EXPECT_EQ(a.at(b.key()).seconds, b.seconds) << b.key();
+  }
+}
+
+TEST(Sweep, TwoConcurrentShardsGiveTheRowsOfOneRun) {
+  const std::string sharded = fresh_dir("sq_sweep_sharded"), single = fresh_dir("sq_sweep_single");
+  const std::string cli = SPACEQUANT_CLI_PATH;
+  auto r = run_shell(cli + " " + tiny_sweep_args(sharded, "0-3") + " --shard 0/2 > " + sharded + ".0.log 2>&1 & " +
+                     cli + " " + tiny_sweep_args(sharded, "0-3") + " --shard 1/2 > " + sharded + ".1.log 2>&1 & wait");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  auto one = run_cli(tiny_sweep_args(single, "0-3"));
+  ASSERT_EQ(one.rc, 0) << one.output;
+  const auto a = by_key(sq::read_sweep_results(sharded)), b = by_key(sq::read_sweep_results(single));
+  ASSERT_EQ(a.size(), 5u);
+  ASSERT_EQ(b.size(), 5u);
+  EXPECT_EQ(count_lines(sharded + "/results.jsonl"), 5);
+  for (const auto& [key, row] : b) {
+    ASSERT_TRUE(a.count(key)) << key;
+    EXPECT_DOUBLE_EQ(a.at(key).esa_score, row.esa_score) << key;  // same runs, same numbers
+  }
+}
+
+TEST(Sweep, BadArgumentsNameTheValue) {
+  EXPECT_THAT(error_of([] { sq::parse_layer_list("0-60", 52); }), ::testing::HasSubstr("'60'"));
+  EXPECT_THAT(error_of([] { sq::Probe::parse("weights:1"); }), ::testing::HasSubstr("weight:B"));
+  EXPECT_THAT(error_of([] { sq::Probe::parse("act:1"); }), ::testing::HasSubstr("2..8"));
+  int i, n;
+  EXPECT_THAT(error_of([&] { sq::parse_shard("2/2", &i, &n); }), ::testing::HasSubstr("'2/2'"));
+  EXPECT_EQ(sq::parse_layer_list("3,0-2,3", 52), (std::vector<int>{3, 0, 1, 2}));
+  EXPECT_EQ(sq::shard_layers({0, 1, 2, 3, 4}, 1, 2), (std::vector<int>{1, 3}));
+}

@@ -1,0 +1,130 @@
+#include <cstdio>
+#include <cstring>
+
+#include "cli_common.h"
+#include "commands.h"
+#include "data/preprocess.h"
+#include "sensitivity/plot.h"
+#include "sensitivity/sweep.h"
+#include "util/fs.h"
+
+namespace sq::cli {
+
+namespace {
+
+int run(int argc, char** argv) {
+  cxxopts::Options o("spacequant sensitivity run",
+                     "Layer sweep: the base config with one layer probed, QAT fine-tuned from --init, per layer;\n"
+                     "plus one baseline run. One JSON line per finished run in OUT/results.jsonl; restarts skip them.");
+  o.add_options()
+    ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
+    ("init", "Float32 checkpoint every run starts from", cxxopts::value<std::string>())
+    ("out", "sweep directory (shared by all shards)", cxxopts::value<std::string>())
+    ("probe", "weight:B (1 = binarized) or act:B", cxxopts::value<std::string>()->default_value("weight:1"))
+    ("base", "base bit-width config", cxxopts::value<std::string>()->default_value("int8"))
+    ("layers", "layer indices, e.g. 0-51 or 0,3,7-9", cxxopts::value<std::string>()->default_value("0-51"))
+    ("shard", "i/n: every n-th selected layer from i (SLURM array)", cxxopts::value<std::string>()->default_value("0/1"))
+    ("epochs", "QAT epochs per run", cxxopts::value<int>()->default_value(std::to_string(QatDefaults::epochs)))
+    ("milestones", "MultiStepLR milestones (fractions of the epochs or epoch numbers)",
+     cxxopts::value<std::string>()->default_value("0.35,0.75"))
+    ("lr", "initial learning rate", cxxopts::value<double>()->default_value(std::to_string(QatDefaults::lr)))
+    ("batch", "batch size", cxxopts::value<int>()->default_value("8"))
+    ("image-size", "network input HxW (default: the checkpoint's)", cxxopts::value<std::string>()->default_value(""))
+    ("calib-steps", "batches that calibrate the activation scales", cxxopts::value<int>()->default_value("8"))
+    ("seed", "seed of split, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
+    ("no-augment", "disable training augmentation")
+    ("keep-checkpoints", "keep each run's last.pt / best.pt")
+    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
+    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  for (const char* f : {"data", "init", "out"}) require(r, f);
+  SweepConfig c;
+  c.out = r["out"].as<std::string>();
+  c.init = r["init"].as<std::string>();
+  c.probe = Probe::parse(r["probe"].as<std::string>());
+  c.base = r["base"].as<std::string>();
+  c.layers = parse_layer_list(r["layers"].as<std::string>(), 52);
+  parse_shard(r["shard"].as<std::string>(), &c.shard_index, &c.shard_count);
+  c.keep_checkpoints = r.count("keep-checkpoints") > 0;
+  TrainConfig& t = c.train;
+  t.data = r["data"].as<std::string>();
+  t.epochs = r["epochs"].as<int>();
+  t.milestones = parse_number_list("milestones", r["milestones"].as<std::string>());
+  t.lr = r["lr"].as<double>();
+  t.batch = r["batch"].as<int>();
+  t.model.image_h = t.model.image_w = 0;  // 0: the checkpoint's
+  if (!r["image-size"].as<std::string>().empty()) {
+    const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
+    t.model.image_h = s.h;
+    t.model.image_w = s.w;
+  }
+  t.calib_steps = r["calib-steps"].as<int>();
+  t.seed = r["seed"].as<uint64_t>();
+  t.augment = r.count("no-augment") == 0;
+  t.threads = r["threads"].as<int>();
+  t.workers = r["workers"].as<int>();
+  t.device = r["device"].as<std::string>();
+  const SweepSummary s = run_sweep(c);
+  std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s\n", s.ran, s.skipped, s.rows.size(),
+              results_path(c.out).c_str());
+  return 0;
+}
+
+std::string dir_argument(const char* what, int argc, char** argv, cxxopts::Options& o, cxxopts::ParseResult& r) {
+  o.add_options()("dir", "sweep directory", cxxopts::value<std::string>());
+  o.parse_positional({"dir"});
+  if (!parse_or_help(o, argc, argv, r)) return "";
+  require(r, "dir");
+  const std::string dir = r["dir"].as<std::string>();
+  SQ_CHECK(file_exists(results_path(dir)), "sensitivity " << what << ": '" << results_path(dir) << "' does not exist");
+  return dir;
+}
+
+int merge(int argc, char** argv) {
+  cxxopts::Options o("spacequant sensitivity merge", "Write DIR/results.csv (and DIR/report.md) from DIR/results.jsonl.");
+  cxxopts::ParseResult r;
+  const std::string dir = dir_argument("merge", argc, argv, o, r);
+  if (dir.empty()) return 0;
+  const auto rows = read_sweep_results(dir);
+  write_sweep_csv(join_path(dir, "results.csv"), rows);
+  write_sweep_report(join_path(dir, "report.md"), rows);
+  std::printf("wrote %zu rows to %s and the ranking to %s\n", rows.size(), join_path(dir, "results.csv").c_str(),
+              join_path(dir, "report.md").c_str());
+  return 0;
+}
+
+int plot(int argc, char** argv) {
+  cxxopts::Options o("spacequant sensitivity plot",
+                     "PNG figures of a sweep (ESA vs layer index, vs params, vs MACs) and DIR/report.md.");
+  cxxopts::ParseResult r;
+  const std::string dir = dir_argument("plot", argc, argv, o, r);
+  if (dir.empty()) return 0;
+  const auto rows = read_sweep_results(dir);
+  for (const auto& p : plot_sweep(dir, rows)) std::printf("wrote %s\n", p.c_str());
+  write_sweep_report(join_path(dir, "report.md"), rows);
+  std::printf("wrote %s\n", join_path(dir, "report.md").c_str());
+  return 0;
+}
+
+}  // namespace
+
+int sensitivity(int argc, char** argv) {
+  const char* usage = "usage: spacequant sensitivity run|merge|plot [options]   (--help on each)\n";
+  if (argc < 2) {
+    std::fputs(usage, stderr);
+    return 2;
+  }
+  const std::string sub = argv[1];
+  if (sub == "run") return run(argc - 1, argv + 1);
+  if (sub == "merge") return merge(argc - 1, argv + 1);
+  if (sub == "plot") return plot(argc - 1, argv + 1);
+  if (sub == "--help" || sub == "-h") {
+    std::fputs(usage, stdout);
+    return 0;
+  }
+  SQ_FAIL("sensitivity: unknown sub-command '" << sub << "'; allowed: run, merge, plot");
+}
+
+}  // namespace sq::cli
