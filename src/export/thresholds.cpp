@@ -1,0 +1,62 @@
+#include "export/thresholds.h"
+
+#include <algorithm>
+
+#include "util/error.h"
+
+namespace sq {
+
+int64_t MultiThreshold::apply(int c, int64_t acc) const {
+  const auto& t = thresholds.at(c);
+  // Sorted rows: a binary search counts the thresholds that fire.
+  const int64_t n = increasing[c] ? std::upper_bound(t.begin(), t.end(), acc) - t.begin()
+                                  : t.end() - std::lower_bound(t.begin(), t.end(), acc);
+  return out_offset + n;
+}
+
+MultiThreshold fold_thresholds(const Requantizer& r, const AccRange& acc) {
+  SQ_CHECK(acc.lo <= acc.hi, "thresholds: empty accumulator range");
+  const int channels = static_cast<int>(r.a.size());
+  const int64_t levels = r.range.qmax - r.range.qmin;
+  MultiThreshold m;
+  m.out_offset = r.range.qmin;
+  m.increasing.resize(channels);
+  m.thresholds.assign(channels, std::vector<int64_t>(levels));
+  for (int c = 0; c < channels; ++c) {
+    auto f = [&](int64_t a) { return r.apply_one(c, static_cast<double>(a)); };
+    const bool inc = f(acc.hi) >= f(acc.lo);
+    m.increasing[c] = inc;
+    for (int64_t k = 1; k <= levels; ++k) {
+      const int64_t target = r.range.qmin + k;
+      // Increasing: the least acc with f(acc) >= target. Decreasing: the largest.
+      int64_t lo = acc.lo, hi = acc.hi;
+      int64_t t;
+      if (inc) {
+        if (f(hi) < target) {
+          t = acc.hi + 1;  // never fires
+        } else {
+          while (lo < hi) {
+            const int64_t mid = lo + (hi - lo) / 2;
+            if (f(mid) >= target) hi = mid; else lo = mid + 1;
+          }
+          t = lo;
+        }
+      } else {
+        if (f(lo) < target) {
+          t = acc.lo - 1;  // never fires
+        } else {
+          while (lo < hi) {
+            const int64_t mid = lo + (hi - lo + 1) / 2;
+            if (f(mid) >= target) lo = mid; else hi = mid - 1;
+          }
+          t = lo;
+        }
+      }
+      m.thresholds[c][k - 1] = t;
+    }
+    std::sort(m.thresholds[c].begin(), m.thresholds[c].end());
+  }
+  return m;
+}
+
+}  // namespace sq
