@@ -30,12 +30,10 @@ IntType IntType::for_range(int64_t lo, int64_t hi) {
   SQ_FAIL("datatype: [" << lo << ", " << hi << "] needs more than 62 bits");
 }
 
-IntType IntType::of_codes(int bits, bool is_signed, bool narrow) {
+IntType IntType::of_codes(int bits, bool is_signed) {
   IntType t;
   t.is_signed = is_signed;
   t.bits = bits;
-  // A narrow signed range (-(2^(b-1)-1)..) still needs b bits.
-  (void)narrow;
   return t;
 }
 

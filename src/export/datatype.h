@@ -22,7 +22,8 @@ struct IntType {
 
   // The smallest INT/UINT type containing [lo, hi] (UINT when lo >= 0).
   static IntType for_range(int64_t lo, int64_t hi);
-  static IntType of_codes(int bits, bool is_signed, bool narrow);  // a quantizer's codes
+  // The codes of a b-bit quantizer (a narrow signed range still needs b bits).
+  static IntType of_codes(int bits, bool is_signed);
   static IntType bipolar_type();
 };
 

@@ -17,7 +17,7 @@ TEST(IntType, NamesRangesAndPropagationByHand) {
   EXPECT_EQ(sq::IntType::for_range(-8, 7).name(), "INT4");
   EXPECT_EQ(sq::IntType::for_range(-9, 0).name(), "INT5");
   EXPECT_EQ(sq::IntType::bipolar_type().name(), "BIPOLAR");
-  const auto int4 = sq::IntType::of_codes(4, true, false), uint4 = sq::IntType::of_codes(4, false, false);
+  const auto int4 = sq::IntType::of_codes(4, true), uint4 = sq::IntType::of_codes(4, false);
   EXPECT_EQ(sq::add_type(int4, int4).name(), "INT5");   // -16..14
   EXPECT_EQ(sq::add_type(uint4, uint4).name(), "UINT5");  // 0..30
   // sum w x with w = (3, -2, 1), x in UINT4: [-30, 60] -> INT7.
@@ -28,7 +28,7 @@ TEST(IntType, NamesRangesAndPropagationByHand) {
   // The widest layer of Mobile-URSONet at 8 bits: 1x1 conv over 960 channels of UINT8
   // inputs with INT8 narrow weights fits int32 with room to spare.
   const std::vector<std::vector<int64_t>> w(1, std::vector<int64_t>(960, 127));
-  EXPECT_LE(sq::accumulator_type(w, sq::IntType::of_codes(8, false, false)).bits, 26);
+  EXPECT_LE(sq::accumulator_type(w, sq::IntType::of_codes(8, false)).bits, 26);
 }
 
 // Every accumulator value of the range gives the requantizer's code.
