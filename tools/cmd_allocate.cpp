@@ -3,7 +3,6 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "sensitivity/allocate.h"
-#include "train/checkpoint.h"
 #include "util/fs.h"
 
 namespace sq::cli {
