@@ -15,14 +15,21 @@ int64_t MultiThreshold::apply(int c, int64_t acc) const {
 }
 
 MultiThreshold fold_thresholds(const Requantizer& r, const AccRange& acc) {
-  SQ_CHECK(acc.lo <= acc.hi, "thresholds: empty accumulator range");
+  return fold_thresholds(r, std::vector<AccRange>(r.a.size(), acc));
+}
+
+MultiThreshold fold_thresholds(const Requantizer& r, const std::vector<AccRange>& ranges) {
   const int channels = static_cast<int>(r.a.size());
+  SQ_CHECK(static_cast<int>(ranges.size()) == channels,
+           "thresholds: " << ranges.size() << " accumulator ranges for " << channels << " channels");
   const int64_t levels = r.range.qmax - r.range.qmin;
   MultiThreshold m;
   m.out_offset = r.range.qmin;
   m.increasing.resize(channels);
   m.thresholds.assign(channels, std::vector<int64_t>(levels));
   for (int c = 0; c < channels; ++c) {
+    const AccRange& acc = ranges[c];
+    SQ_CHECK(acc.lo <= acc.hi, "thresholds: empty accumulator range of channel " << c);
     auto f = [&](int64_t a) { return r.apply_one(c, static_cast<double>(a)); };
     const bool inc = f(acc.hi) >= f(acc.lo);
     m.increasing[c] = inc;

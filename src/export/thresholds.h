@@ -1,5 +1,5 @@
 // Batch norm + scales + the next quantizer, folded into FINN MultiThreshold form.
-// Per output channel c the requantizer f_c(acc) (quant/integer_engine.h) is monotone in
+// Per output channel c the requantizer f_c(acc) (quant/requantizer.h) is monotone in
 // the integer accumulator, so with L = qmax - qmin levels it is exactly
 //   increasing channel: f_c(acc) = qmin + #{k : acc >= t_ck}
 //   decreasing channel (negative gamma): f_c(acc) = qmin + #{k : acc <= t_ck}
@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "export/datatype.h"
-#include "quant/integer_engine.h"
+#include "quant/requantizer.h"
 
 namespace sq {
 
@@ -28,5 +28,7 @@ struct MultiThreshold {
 // never occur). Always-firing thresholds are acc.lo, never-firing ones acc.hi + 1
 // (increasing) or acc.lo - 1 (decreasing).
 MultiThreshold fold_thresholds(const Requantizer& r, const AccRange& acc);
+// The same with one accumulator range per channel (a conv's, from its weights).
+MultiThreshold fold_thresholds(const Requantizer& r, const std::vector<AccRange>& acc);
 
 }  // namespace sq

@@ -9,14 +9,10 @@
 
 #include <cstdint>
 
+#include "quant/int_range.h"
+
 namespace sq {
 
-// Integer range of a b-bit code. Signed narrow range is symmetric (weights:
-// -(2^(b-1)-1)..2^(b-1)-1); signed full range is -2^(b-1)..2^(b-1)-1; unsigned 0..2^b-1.
-struct IntRange {
-  int64_t qmin = 0, qmax = 0;
-};
-IntRange int_range(int bits, bool is_signed, bool narrow);
 
 // Per-tensor fake quantization with a 0-dim `scale`. One fused pass forward and one
 // backward (gradient to x and to the scale) for contiguous float32 CPU tensors; other

@@ -4,12 +4,15 @@
 
 #include <cmath>
 
+#include "quant/module_index.h"
 #include "quant/quant_backbone.h"
 #include "util/error.h"
 
 namespace sq {
 
-torch::Tensor Requantizer::apply(const torch::Tensor& acc) const {
+torch::Tensor requantize(const Requantizer& r, const torch::Tensor& acc) {
+  const auto& a = r.a;
+  const auto& b = r.b;
   const int64_t c = static_cast<int64_t>(a.size());
   SQ_CHECK(acc.dim() >= 2 && acc.size(1) == c, "requantizer of " << c << " channels got " << acc.sizes());
   std::vector<int64_t> shape(acc.dim(), 1);
@@ -17,12 +20,7 @@ torch::Tensor Requantizer::apply(const torch::Tensor& acc) const {
   auto opts = torch::TensorOptions().dtype(torch::kFloat64);
   const auto at = torch::from_blob(const_cast<double*>(a.data()), {c}, opts).reshape(shape);
   const auto bt = torch::from_blob(const_cast<double*>(b.data()), {c}, opts).reshape(shape);
-  return torch::clamp(torch::round(acc.mul(at).add(bt).div(out_scale)), range.qmin, range.qmax);
-}
-
-int64_t Requantizer::apply_one(int c, double acc) const {
-  const double v = std::nearbyint((acc * a.at(c) + b.at(c)) / out_scale);
-  return static_cast<int64_t>(std::min<double>(std::max<double>(v, range.qmin), range.qmax));
+  return torch::clamp(torch::round(acc.mul(at).add(bt).div(r.out_scale)), r.range.qmin, r.range.qmax);
 }
 
 Engine parse_engine(const std::string& name) {
@@ -33,27 +31,6 @@ Engine parse_engine(const std::string& name) {
 
 namespace {
 
-// Looks modules up by the layer table's names.
-class ModuleIndex {
- public:
-  explicit ModuleIndex(MobileURSONetImpl& model) : modules_(model.named_modules()) {}
-  template <class T>
-  T& get(const std::string& name) {
-    auto* m = modules_.find(name);
-    SQ_CHECK(m != nullptr, "integer engine: the model has no module '" << name << "'");
-    auto* t = (*m)->as<T>();
-    SQ_CHECK(t != nullptr, "integer engine: module '" << name << "' is not of the expected type");
-    return *t;
-  }
-
- private:
-  torch::OrderedDict<std::string, std::shared_ptr<torch::nn::Module>> modules_;
-};
-
-// The activation quantizer after a (non-projection) layer's batch norm: ".2" of its
-// Conv2dNormActivation.
-std::string act_name(const LayerInfo& l) { return l.name.substr(0, l.name.rfind('.')) + ".2"; }
-
 // Requantizes codes from one scale to a quantizer: a = in scale, b = 0.
 QuantTensor requantize(const QuantTensor& x, const ActQuantizerImpl& q) {
   Requantizer r;
@@ -61,7 +38,7 @@ QuantTensor requantize(const QuantTensor& x, const ActQuantizerImpl& q) {
   r.b.assign(x.codes.size(1), 0.0);
   r.out_scale = q.scale_value();
   r.range = q.range();
-  return {r.apply(x.codes), r.out_scale};
+  return {requantize(r, x.codes), r.out_scale};
 }
 
 // conv (integer) -> batch norm -> quantizer `out`, the whole layer on integers.
@@ -83,7 +60,7 @@ QuantTensor integer_layer(const QuantTensor& x, QuantConv2dImpl& conv, torch::nn
   r.b.assign(b.data_ptr<double>(), b.data_ptr<double>() + b.numel());
   r.out_scale = out.scale_value();
   r.range = out.range();
-  return {r.apply(acc), r.out_scale};
+  return {requantize(r, acc), r.out_scale};
 }
 
 }  // namespace
@@ -103,30 +80,23 @@ QuantTensor integer_backbone(MobileURSONetImpl& model, const torch::Tensor& imag
   const ActQuantizerImpl* pending = nullptr;  // x already carries this quantizer's codes
   for (size_t bi = 0; bi < blocks.size(); ++bi) {
     const BlockLayers& block = blocks[bi];
-    const std::string block_name = "features." + std::to_string(block.block);
     if (!block.is_inverted_residual()) {
       const LayerInfo& l = *block.layers[0];
       auto& conv = idx.get<QuantConv2dImpl>(l.name);
       if (conv.input_quant && l.role != LayerRole::First && pending != conv.input_quant.get())
         x = requantize(x, *conv.input_quant);
-      x = integer_layer(x, conv, idx.get<torch::nn::BatchNorm2dImpl>(l.bn_name), idx.get<ActQuantizerImpl>(act_name(l)));
+      x = integer_layer(x, conv, idx.get<torch::nn::BatchNorm2dImpl>(l.bn_name), idx.get<ActQuantizerImpl>(act_quant_name(l)));
       pending = nullptr;
       continue;
     }
-    auto& shared = *idx.get<QuantInvertedResidualImpl>(block_name).shared_quant;
+    auto& shared = idx.get<ActQuantizerImpl>(shared_quant_name(block.block));
     const QuantTensor xin = pending == &shared ? x : requantize(x, shared);
-    // Where the projection's output goes: the shared quantizer of this block (residual)
-    // or the input quantizer of whatever comes next.
-    const ActQuantizerImpl* next = &shared;
-    if (!block.residual()) {
-      const BlockLayers& nb = blocks.at(bi + 1);
-      next = nb.is_inverted_residual()
-                 ? idx.get<QuantInvertedResidualImpl>("features." + std::to_string(nb.block)).shared_quant.get()
-                 : idx.get<QuantConv2dImpl>(nb.layers[0]->name).input_quant.get();
-    }
+    // Where the projection's output goes: this block's shared quantizer (residual) or
+    // the input quantizer of whatever comes next.
+    const ActQuantizerImpl* next = &projection_output_quantizer(idx, blocks, bi);
     QuantTensor h = xin;
     for (const LayerInfo* l : block.layers) {
-      const ActQuantizerImpl& out = l->role == LayerRole::Project ? *next : idx.get<ActQuantizerImpl>(act_name(*l));
+      const ActQuantizerImpl& out = l->role == LayerRole::Project ? *next : idx.get<ActQuantizerImpl>(act_quant_name(*l));
       h = integer_layer(h, idx.get<QuantConv2dImpl>(l->name), idx.get<torch::nn::BatchNorm2dImpl>(l->bn_name), out);
     }
     if (block.residual()) {
@@ -144,7 +114,7 @@ QuantTensor fake_quant_backbone(MobileURSONetImpl& model, const torch::Tensor& i
   SQ_CHECK(model.quantized(), "fake_quant_backbone needs a quantized model");
   torch::NoGradGuard no_grad;
   ModuleIndex idx(model);
-  const double s = idx.get<ActQuantizerImpl>(act_name(model.table().layers().back())).scale_value();
+  const double s = idx.get<ActQuantizerImpl>(act_quant_name(model.table().layers().back())).scale_value();
   const auto y = model.backbone(images).to(torch::kCPU, torch::kFloat64);
   return {torch::round(y / s), s};
 }

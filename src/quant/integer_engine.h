@@ -15,19 +15,12 @@
 
 #include "models/ursonet.h"
 #include "quant/fake_quant.h"
+#include "quant/requantizer.h"
 
 namespace sq {
 
-// out_c = clamp(round((acc * a_c + b_c) / out_scale), range), round half to even, in
-// float64 with exactly this order of operations.
-struct Requantizer {
-  std::vector<double> a, b;  // one per channel
-  double out_scale = 1;
-  IntRange range;
-
-  torch::Tensor apply(const torch::Tensor& acc) const;  // [B, C, ...] float64 integers
-  int64_t apply_one(int c, double acc) const;            // the same for one value
-};
+// Applies r to every element of an accumulator tensor [B, C, ...] (float64 integers).
+torch::Tensor requantize(const Requantizer& r, const torch::Tensor& acc);
 
 // Codes (integer-valued float64) of a tensor that equals codes * scale.
 struct QuantTensor {

@@ -9,60 +9,13 @@
 #include "quant/integer_engine.h"
 #include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
+#include "support/quant_models.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-sq::ModelConfig small_config() {
-  sq::ModelConfig c;
-  c.width_mult = 0.5;
-  c.ori_bins = 4;
-  c.image_h = 64;
-  c.image_w = 80;
-  return c;
-}
-
-// A preset, or "learned": 4-bit weights with learned scales.
-sq::BitWidthConfig bits_of(const std::string& preset, const sq::ModelConfig& c) {
-  const auto table = sq::LayerTable::build(c);
-  if (preset != "learned") return sq::BitWidthConfig::preset(preset, table);
-  const nlohmann::json j = {{"format", sq::BitWidthConfig::kFormat},
-                            {"default", {{"weight_bits", 4}, {"act_bits", 4}}},
-                            {"weight_scale", "learned"}};
-  return sq::BitWidthConfig::from_json(j, table, "learned");
-}
-
-torch::Tensor pixels(int batch, const sq::ModelConfig& c, uint64_t seed) {
-  torch::manual_seed(seed);
-  return torch::randint(0, 256, {batch, 3, c.image_h, c.image_w}).to(torch::kFloat) / 255;
-}
-
-// Batch-norm statistics as a trained network has them (some gammas negative), then
-// calibrated activation scales: the integer engine must handle both directions.
-sq::MobileURSONet trained_like(const std::string& preset, const sq::ModelConfig& c) {
-  torch::manual_seed(11);
-  sq::MobileURSONet m(c, bits_of(preset, c));
-  {
-    torch::NoGradGuard g;
-    for (auto& mod : m->modules(false)) {
-      if (auto* bn = mod->as<torch::nn::BatchNorm2dImpl>()) {
-        bn->weight.copy_(torch::randn_like(bn->weight) * 0.5 + 0.6);
-        bn->bias.copy_(torch::randn_like(bn->bias) * 0.2);
-        bn->running_mean.copy_(torch::randn_like(bn->running_mean) * 0.1);
-        bn->running_var.copy_(torch::rand_like(bn->running_var) * 2 + 0.5);
-      }
-    }
-  }
-  m->eval();
-  sq::start_calibration(*m);
-  {
-    torch::NoGradGuard g;
-    m->forward(pixels(4, c, 1));
-  }
-  EXPECT_EQ(sq::finish_calibration(*m), static_cast<int>(sq::act_quantizers(*m).size()) - 1);  // all but the input
-  return m;
-}
+using namespace sq::test;
 
 TEST(QuantModel, PaperConfigGivesTheBitsPerLayer) {
   const auto c = small_config();
@@ -187,7 +140,7 @@ TEST(IntegerEngine, RequantizerIsMonotoneAndRoundsHalfToEven) {
   EXPECT_EQ(r.apply_one(1, -4.5), 2);  // 2.25 + 0.25 = 2.5 -> 2
   EXPECT_EQ(r.apply_one(1, 10), 0);
   const auto acc = torch::tensor({1.0, 3.0, 100.0, -4.5, 10.0, 0.0}, torch::kDouble).reshape({1, 2, 3});
-  const auto out = r.apply(acc);
+  const auto out = sq::requantize(r, acc);
   EXPECT_TRUE(torch::equal(out, torch::tensor({0.0, 2.0, 15.0, 2.0, 0.0, 0.0}, torch::kDouble).reshape({1, 2, 3})));
 }
 
