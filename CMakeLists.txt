@@ -18,13 +18,14 @@ find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(nlohmann_json REQUIRED)
 find_package(cxxopts REQUIRED)
 find_package(Threads REQUIRED)
+find_package(ONNX REQUIRED)  # libonnx-dev: the protobuf classes of the QONNX writer
 
 # One library holds all the work; the CLI and the tests only link it.
 file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp)
 add_library(spacequant STATIC ${SPACEQUANT_SOURCES})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(spacequant PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
-                      nlohmann_json::nlohmann_json Threads::Threads)
+                      nlohmann_json::nlohmann_json Threads::Threads onnx_proto)
 target_include_directories(spacequant PUBLIC ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_options(spacequant PUBLIC -Wall -Wno-unused-parameter)
 # libtorch headers dominate compile time: precompile them once.

@@ -21,27 +21,29 @@ SQ=${BUILD_DIR:-build}/spacequant
 
 mkdir -p "$OUT"
 start=$(date +%s)
-echo "== 1/6 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
+echo "== 1/7 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
 "$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
   --distance 4,12 --orientation-spread 60 --seed 7 --force
-echo "== 2/6 train Float32 Mobile-URSONet: $EPOCHS epochs at $IMAGE_SIZE"
+echo "== 2/7 train Float32 Mobile-URSONet: $EPOCHS epochs at $IMAGE_SIZE"
 "$SQ" train --data "$OUT/data" --out "$OUT/run" --epochs "$EPOCHS" --batch "$BATCH" --image-size "$IMAGE_SIZE" \
   --ori-bins 8 --milestones 0.6,0.85 --threads "$THREADS" --force
-echo "== 3/6 evaluate best.pt on the validation split, next to the constant predictor"
+echo "== 3/7 evaluate best.pt on the validation split, next to the constant predictor"
 "$SQ" eval --data "$OUT/data" --checkpoint "$OUT/run/best.pt" --baseline --json "$OUT/eval.json" --threads "$THREADS"
-echo "== 4/6 Kelvins submission for the test split, and its score"
+echo "== 4/7 Kelvins submission for the test split, and its score"
 "$SQ" predict --data "$OUT/data" --checkpoint "$OUT/run/best.pt" --split test --out "$OUT/submission.csv" \
   --threads "$THREADS" >/dev/null
 "$SQ" score --pred "$OUT/submission.csv" --labels "$OUT/data/test.json" --json "$OUT/test_score.json"
-echo "== 5/6 QAT with the paper's bit widths (weights 4/6/4 then 3, activations 4) from best.pt: $QAT_EPOCHS epochs"
+echo "== 5/7 QAT with the paper's bit widths (weights 4/6/4 then 3, activations 4) from best.pt: $QAT_EPOCHS epochs"
 "$SQ" train --data "$OUT/data" --out "$OUT/run-paper" --bits paper --init "$OUT/run/best.pt" --epochs "$QAT_EPOCHS" \
   --milestones 0.75 --lr 0.001 --batch "$BATCH" --image-size "$IMAGE_SIZE" --ori-bins 8 --threads "$THREADS" --force
-echo "== 6/6 evaluate the quantized best.pt: fake quant (torch) and integer-exact (int) engines"
+echo "== 6/7 evaluate the quantized best.pt: fake quant (torch) and integer-exact (int) engines"
 for engine in torch int; do
   "$SQ" eval --data "$OUT/data" --checkpoint "$OUT/run-paper/best.pt" --engine $engine \
     --json "$OUT/eval_paper_$engine.json" --threads "$THREADS" >/dev/null
   echo "  $engine: $(cat "$OUT/eval_paper_$engine.json" | tr -d '\n ')"
 done
+echo "== 7/7 export the quantized model: QONNX + the integer dataflow graph (int/graph.json + .npy)"
+"$SQ" export --checkpoint "$OUT/run-paper/best.pt" --out "$OUT/export" --force | tail -4
 echo
 echo "demo finished in $(( $(date +%s) - start )) s. Results:"
 echo "  $OUT/run/metrics.csv     per-epoch loss and validation metrics"
@@ -49,4 +51,5 @@ echo "  $OUT/run/best.pt         best checkpoint (by validation ESA)"
 echo "  $OUT/eval.json           validation metrics vs the constant predictor"
 echo "  $OUT/submission.csv      Kelvins submission for the test split ($OUT/test_score.json)"
 echo "  $OUT/run-paper/best.pt   mixed-precision (paper) QAT checkpoint"
-echo "  $OUT/eval_paper_*.json   its validation metrics, fake-quant and integer-exact engines"
+echo "  $OUT/eval_paper_*.json   its validation metrics, fake-quant and integer engines"
+echo "  $OUT/export/             model.onnx (QONNX), int/graph.json + .npy (integer graph), export.json"

@@ -3,6 +3,7 @@
 
 #include "cli_common.h"
 #include "commands.h"
+#include "export/integer_backbone.h"
 #include "train/checkpoint.h"
 #include "train/trainer.h"
 #include "util/fs.h"
@@ -18,7 +19,7 @@ void add_model_data_options(cxxopts::Options& o, const std::string& default_spli
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("checkpoint", "checkpoint (.pt)", cxxopts::value<std::string>())
     ("split", "val, train, test or real_test", cxxopts::value<std::string>()->default_value(default_split))
-    ("engine", "torch (fake-quant / Float32) or int (integer-exact backbone, quantized checkpoints)",
+    ("engine", "torch (fake-quant / Float32) or int (the integer reference engine of the export, quantized checkpoints)",
      cxxopts::value<std::string>()->default_value("torch"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("16"))
     ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
@@ -55,7 +56,12 @@ ModelRun run_model(const cxxopts::ParseResult& r) {
   const torch::Device device = parse_device(r["device"].as<std::string>());
   loaded.model->to(device);
   OrientationBins bins(loaded.meta.model.ori_bins);
-  run.metrics = evaluate(loaded.model, loader, bins, device, &run.predictions, engine);
+  BackboneFn backbone;
+  if (engine == Engine::Integer) {
+    auto integer = std::make_shared<IntegerBackbone>(*loaded.model);
+    backbone = [integer](const torch::Tensor& images) { return integer->features(images); };
+  }
+  run.metrics = evaluate(loaded.model, loader, bins, device, &run.predictions, backbone);
   return run;
 }
 

@@ -15,5 +15,6 @@ int score(int argc, char** argv);
 int bench(int argc, char** argv);
 int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
+int export_model(int argc, char** argv);
 
 }  // namespace sq::cli

@@ -10,6 +10,7 @@
 
 #include "data/dataset.h"
 #include "data/loader.h"
+#include "export/integer_backbone.h"
 #include "models/ursonet.h"
 #include "train/loss.h"
 #include "train/orientation.h"
@@ -41,6 +42,7 @@ nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& ste
                                           : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
   return {{"what", c.what},
           {"bits", c.bits},
+          {"engine", c.engine},
           {"batch", c.batch},
           {"image_size", std::to_string(c.image_h) + "x" + std::to_string(c.image_w)},
           {"threads", at::get_num_threads()},
@@ -87,7 +89,10 @@ nlohmann::json run_bench(const BenchConfig& c) {
     MobileURSONet model(mc, bits);
     model->eval();
     torch::NoGradGuard g;
-    return time_steps(c, [&] { model->forward(images); });
+    if (parse_engine(c.engine) == Engine::Torch) return time_steps(c, [&] { model->forward(images); });
+    SQ_CHECK(model->quantized(), "bench infer --engine int needs --bits of a quantized config");
+    const IntegerBackbone integer(*model);
+    return time_steps(c, [&] { model->heads(integer.features(images)); });
   }
   if (c.what == "loader") {
     SQ_CHECK(!c.data.empty(), "bench loader needs --data ROOT");

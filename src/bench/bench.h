@@ -1,5 +1,5 @@
 // Benchmarks (SPEC section 9): warm-up, then repeated timed steps; one JSON object
-// {"what", "bits", "batch", "image_size", "threads", "steps", "median_s", "min_s",
+// {"what", "bits", "engine", "batch", "image_size", "threads", "steps", "median_s", "min_s",
 //  "max_s", "images_per_s", "peak_rss_mb"}. Speed is measured here, never asserted.
 #pragma once
 
@@ -11,6 +11,7 @@ namespace sq {
 struct BenchConfig {
   std::string what = "train-step";  // train-step | infer | loader
   std::string bits = "float";
+  std::string engine = "torch";  // infer: torch, or int (the export's integer engine)
   int batch = 8;
   int image_h = 240, image_w = 240;
   int ori_bins = 16;

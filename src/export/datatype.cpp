@@ -45,6 +45,18 @@ IntType IntType::bipolar_type() {
   return t;
 }
 
+IntType IntType::parse(const std::string& name) {
+  if (name == "BIPOLAR") return bipolar_type();
+  const bool is_unsigned = name.rfind("UINT", 0) == 0;
+  const size_t digits = is_unsigned ? 4 : name.rfind("INT", 0) == 0 ? 3 : std::string::npos;
+  int bits = 0;
+  if (digits != std::string::npos && name.size() > digits && name.size() <= digits + 2 &&
+      name.find_first_not_of("0123456789", digits) == std::string::npos)
+    bits = std::stoi(name.substr(digits));
+  SQ_CHECK(bits >= 1 && bits <= 62, "datatype '" << name << "' is not a datatype; allowed: INT<b>, UINT<b> (b 1..62), BIPOLAR");
+  return of_codes(bits, !is_unsigned);
+}
+
 IntType add_type(const IntType& a, const IntType& b) { return IntType::for_range(a.min() + b.min(), a.max() + b.max()); }
 
 AccRange accumulator_range(const std::vector<int64_t>& weights, const IntType& input) {

@@ -25,6 +25,8 @@ struct IntType {
   // The codes of a b-bit quantizer (a narrow signed range still needs b bits).
   static IntType of_codes(int bits, bool is_signed);
   static IntType bipolar_type();
+  // "INT3", "UINT4", "BIPOLAR"; errors name the text and what is allowed.
+  static IntType parse(const std::string& name);
 };
 
 // The type of a + b for a in `a`, b in `b` (an integer residual add).

@@ -213,14 +213,15 @@ std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const Tr
 // ---------------------------------------------------------------- evaluation
 
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions, Engine engine) {
+                     const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
   torch::NoGradGuard no_grad;
   model->eval();
   MetricsAccumulator acc;
   loader.start_epoch(0);
   Batch b;
   while (loader.next(b)) {
-    auto [logits, pos] = model->heads(backbone_features(*model, b.images.to(device), engine));
+    const auto images = b.images.to(device);
+    auto [logits, pos] = model->heads(backbone ? backbone(images) : model->backbone(images));
     auto q_pred = bins.decode(logits.to(torch::kCPU));
     auto t_pred = pos.to(torch::kCPU);
     for (int64_t i = 0; i < q_pred.size(0); ++i) {

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
@@ -12,7 +13,6 @@
 #include "data/dataset.h"
 #include "data/loader.h"
 #include "models/ursonet.h"
-#include "quant/integer_engine.h"
 #include "train/metrics.h"
 #include "train/orientation.h"
 
@@ -78,10 +78,12 @@ struct TrainResult {
 TrainResult train(const TrainConfig& c);
 
 // Evaluation without augmentation; `predictions` (optional) receives one pose per image.
-// `engine` Integer runs the backbone on the integer engine (quantized models only).
+// `backbone` (optional) replaces the model's backbone, e.g. by the integer engine
+// (export/integer_backbone.h); the model's float heads run on its output.
+using BackboneFn = std::function<torch::Tensor(const torch::Tensor& images)>;
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
                      const torch::Device& device, std::vector<Prediction>* predictions = nullptr,
-                     Engine engine = Engine::Torch);
+                     const BackboneFn& backbone = {});
 
 // QAT: sets every activation quantizer's scale from the 99.999th percentile over the
 // first `steps` batches (float forward, batch norm on batch statistics as in training;

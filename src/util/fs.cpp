@@ -63,6 +63,42 @@ void prepare_output_dir(const std::string& dir, bool force, const std::string& w
   SQ_CHECK(!ec, "cannot create " << what << " '" << dir << "': " << ec.message());
 }
 
+StagedDir::StagedDir(const std::string& dir, bool force, const std::string& what)
+    : dir_(fs::path(dir).lexically_normal().string()), what_(what), force_(force) {
+  if (!dir_.empty() && dir_.back() == '/') dir_.pop_back();
+  SQ_CHECK(!dir_.empty(), what << ": empty output directory name");
+  SQ_CHECK(!fs::exists(dir_) || fs::is_directory(dir_), what << " '" << dir << "' exists and is not a directory");
+  SQ_CHECK(force || !fs::exists(dir_) || fs::is_empty(dir_),
+           what << " '" << dir << "' already exists and is not empty; pass --force to replace it");
+  staged_ = dir_ + ".partial." + std::to_string(::getpid());
+  std::error_code ec;
+  fs::remove_all(staged_, ec);
+  fs::create_directories(staged_, ec);
+  SQ_CHECK(!ec, "cannot create " << what << " '" << dir << "' (staging in '" << staged_ << "'): " << ec.message());
+}
+
+StagedDir::~StagedDir() {
+  std::error_code ec;
+  if (!committed_) fs::remove_all(staged_, ec);
+}
+
+void StagedDir::commit() {
+  std::error_code ec;
+  const std::string old = dir_ + ".old." + std::to_string(::getpid());
+  const bool replace = fs::exists(dir_);
+  if (replace) {
+    fs::rename(dir_, old, ec);
+    SQ_CHECK(!ec, "cannot replace " << what_ << " '" << dir_ << "': " << ec.message());
+  }
+  fs::rename(staged_, dir_, ec);
+  if (ec) {
+    if (replace) fs::rename(old, dir_);
+    SQ_FAIL("cannot move " << what_ << " into place at '" << dir_ << "': " << ec.message());
+  }
+  committed_ = true;
+  if (replace) fs::remove_all(old, ec);
+}
+
 bool file_exists(const std::string& path) { return fs::exists(path); }
 
 std::string join_path(const std::string& a, const std::string& b) {

@@ -21,6 +21,24 @@ void write_json_atomic(const std::string& path, const nlohmann::json& j, int ind
 // (then it is left in place and files are overwritten one by one, atomically).
 void prepare_output_dir(const std::string& dir, bool force, const std::string& what);
 
+// An output directory that appears whole or not at all: files go into path(), a
+// sibling "DIR.partial.<pid>"; commit() renames it to DIR, replacing an existing DIR
+// only when `force`. Destroyed without commit (an error on the way), it is removed and
+// DIR is as it was. Errors name the directory.
+class StagedDir {
+ public:
+  StagedDir(const std::string& dir, bool force, const std::string& what);
+  ~StagedDir();
+  StagedDir(const StagedDir&) = delete;
+  StagedDir& operator=(const StagedDir&) = delete;
+  const std::string& path() const { return staged_; }
+  void commit();
+
+ private:
+  std::string dir_, staged_, what_;
+  bool force_ = false, committed_ = false;
+};
+
 bool file_exists(const std::string& path);
 std::string join_path(const std::string& a, const std::string& b);
 

@@ -1,0 +1,90 @@
+#include "export/exporter.h"
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "export/from_model.h"
+#include "export/int_format.h"
+#include "export/passes.h"
+#include "export/qonnx.h"
+#include "train/checkpoint.h"
+#include "util/error.h"
+#include "util/fs.h"
+
+namespace sq {
+
+std::vector<ExportFormat> parse_export_formats(const std::string& list) {
+  std::vector<ExportFormat> out;
+  std::stringstream ss(list);
+  for (std::string f; std::getline(ss, f, ',');) {
+    if (f == "qonnx") out.push_back(ExportFormat::Qonnx);
+    else if (f == "int") out.push_back(ExportFormat::Int);
+    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int (comma-separated)");
+  }
+  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int (comma-separated)");
+  return out;
+}
+
+ExportResult export_checkpoint(const ExportOptions& o) {
+  LoadedCheckpoint loaded = load_checkpoint(o.checkpoint);
+  SQ_CHECK(loaded.model->quantized(), "export: checkpoint '" << o.checkpoint
+                                                            << "' is Float32; export needs a quantized checkpoint (train --bits CFG --init "
+                                                            << o.checkpoint << ")");
+  loaded.model->to(torch::kCPU);
+  loaded.model->eval();
+  const ExportGraph frontend = build_export_graph(*loaded.model);
+  ExportResult result;
+  result.graph = streamline(frontend);
+
+  StagedDir dir(o.out, o.force, "export directory");
+  nlohmann::json formats = nlohmann::json::array();
+  for (ExportFormat f : o.formats) {
+    if (f == ExportFormat::Qonnx) {
+      write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only);
+      result.files.push_back("model.onnx");
+      formats.push_back("qonnx");
+    } else {
+      const std::string sub = join_path(dir.path(), "int");
+      std::filesystem::create_directories(sub);
+      write_int_graph(result.graph, sub);
+      result.files.push_back("int/graph.json");
+      formats.push_back("int");
+    }
+  }
+  write_json_atomic(join_path(dir.path(), "export.json"),
+                    {{"checkpoint", o.checkpoint},
+                     {"bits", loaded.model->bits().to_json()},
+                     {"image_size", {loaded.meta.model.image_h, loaded.meta.model.image_w}},
+                     {"formats", formats},
+                     {"backbone_only", o.backbone_only},
+                     {"files", result.files},
+                     {"output", {{"value", result.graph.output},
+                                 {"datatype", result.graph.value(result.graph.output).type.name()},
+                                 {"scale", result.graph.value(result.graph.output).scale}}}});
+  result.files.push_back("export.json");
+  dir.commit();
+  return result;
+}
+
+std::string datatype_report(const ExportGraph& g) {
+  std::ostringstream out;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-22s %-8s %-8s %-8s %-8s %s\n", "layer", "input", "weights", "acc", "output", "thresholds");
+  out << line;
+  for (const Node& n : g.nodes) {
+    if (n.op != OpType::Conv) continue;
+    const Node& mt = *g.consumers(n.output).at(0);
+    std::snprintf(line, sizeof line, "%-22s %-8s %-8s %-8s %-8s %lld x %lld\n", n.name.c_str(),
+                  g.value(n.inputs[0]).type.name().c_str(), n.conv.weight_type().name().c_str(),
+                  g.value(n.output).type.name().c_str(), g.value(mt.output).type.name().c_str(),
+                  static_cast<long long>(mt.mt.thresholds.channels()),
+                  static_cast<long long>(mt.mt.thresholds.channels() ? mt.mt.thresholds.thresholds[0].size() : 0));
+    out << line;
+  }
+  return out.str();
+}
+
+}  // namespace sq

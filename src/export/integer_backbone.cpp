@@ -1,0 +1,41 @@
+#include "export/integer_backbone.h"
+
+#include <ATen/Parallel.h>
+#include <torch/torch.h>
+
+#include "export/from_model.h"
+#include "export/passes.h"
+#include "util/error.h"
+
+namespace sq {
+
+IntegerBackbone::IntegerBackbone(MobileURSONetImpl& model) : engine_(streamline(build_export_graph(model))) {}
+
+IntegerBackbone::IntegerBackbone(ExportGraph streamlined) : engine_(std::move(streamlined)) {}
+
+QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
+  const Value& in = engine_.graph().value(engine_.graph().input);
+  SQ_CHECK(images.dim() == 4 && images.size(1) == in.shape[0] && images.size(2) == in.shape[1] &&
+               images.size(3) == in.shape[2],
+           "integer engine: images " << images.sizes() << " do not match the graph input [B, " << in.shape[0] << ", "
+                                     << in.shape[1] << ", " << in.shape[2] << "]");
+  const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous();
+  const Value& out = engine_.output();
+  const int64_t batch = x.size(0), per_image = x[0].numel();
+  const int64_t out_numel = out.shape[0] * out.shape[1] * out.shape[2];
+  auto y = torch::empty({batch, out.shape[0], out.shape[1], out.shape[2]}, torch::kInt32);
+  at::parallel_for(0, batch, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      const auto codes = engine_.run(x.data_ptr<float>() + i * per_image);
+      std::copy(codes.begin(), codes.end(), y.data_ptr<int32_t>() + i * out_numel);
+    }
+  });
+  return {y.to(torch::kFloat64), out.scale};
+}
+
+torch::Tensor IntegerBackbone::features(const torch::Tensor& images) const {
+  const QuantTensor q = codes(images);
+  return (q.codes.to(torch::kFloat) * static_cast<float>(q.scale)).to(images.device());
+}
+
+}  // namespace sq

@@ -1,0 +1,24 @@
+// `export --format qonnx`: the Brevitas-style graph of SPEC section 8 as an ONNX model
+// (opset 11, IR 7) through libonnx's protobuf classes. Weights stay float with their
+// per-channel Quant / BipolarQuant (scale [OC,1,1,1]); activations are Relu -> Quant
+// (unsigned) or Quant (signed, the shared block quantizers); batch norm stays a
+// BatchNormalization; custom ops in domain qonnx.custom_op.general. Executing it with
+// QONNX semantics gives the fake-quant model's output. Node and tensor names are the
+// layer table's.
+#pragma once
+
+#include <string>
+
+#include "export/graph.h"
+
+namespace sq {
+
+constexpr const char* kQonnxDomain = "qonnx.custom_op.general";
+
+// `g` is the export graph before streamlining. With `backbone_only` the model ends at
+// the backbone's last quantizer; else GlobalAveragePool, Flatten and the two float Gemm
+// heads follow (outputs "ori_logits", "pos").
+std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only);
+void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only);
+
+}  // namespace sq

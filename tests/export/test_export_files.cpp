@@ -1,0 +1,224 @@
+// The exported files: QONNX passes onnx.checker and, run by an independent NumPy
+// interpreter (qonnx_reference.py), reproduces the libtorch fake-quant model; the
+// integer graph's files load back into an engine that gives the same codes and NumPy
+// reads its arrays; the CLI refuses a Float32 checkpoint and never leaves a half-written
+// directory.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "export/exporter.h"
+#include "export/from_model.h"
+#include "export/int_format.h"
+#include "export/integer_backbone.h"
+#include "export/npy.h"
+#include "export/passes.h"
+#include "export/qonnx.h"
+#include "quant/integer_engine.h"
+#include "support/quant_models.h"
+#include "support/test_support.h"
+#include "train/checkpoint.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+using namespace sq::test;
+
+std::string fresh(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d.string();
+}
+
+torch::Tensor load_npy_tensor(const std::string& path) {
+  const sq::NpyArray a = sq::read_npy(path);
+  auto v = sq::npy_as_double(a);
+  return torch::tensor(v, torch::kFloat64).reshape(a.shape);
+}
+
+void save_input(const torch::Tensor& x, const std::string& path) {
+  const auto c = x.contiguous();
+  std::vector<float> v(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+  std::ofstream(path, std::ios::binary) << sq::npy_serialize(sq::npy_float32(v, c.sizes().vec()));
+}
+
+// Runs the NumPy interpreter on `model.onnx`; outputs land in dir/<name>.npy.
+void run_reference(const std::string& dir) {
+  const auto r = run_shell(std::string(SPACEQUANT_PYTHON) + " " + SPACEQUANT_SOURCE_DIR +
+                           "/tests/export/qonnx_reference.py " + dir + "/model.onnx " + dir + "/input.npy " + dir);
+  ASSERT_EQ(r.rc, 0) << r.output;
+}
+
+void expect_qonnx_reproduces_fake_quant(sq::MobileURSONet& m, const sq::ModelConfig& c, const std::string& name) {
+  SCOPED_TRACE(name);
+  torch::NoGradGuard no_grad;
+  const sq::ExportGraph g = sq::build_export_graph(*m);
+  const auto x = pixels(1, c, 9);
+
+  // Backbone only: the output codes, against the fake-quant backbone's.
+  const std::string bdir = fresh("sq_qonnx_backbone_" + name);
+  sq::write_qonnx(g, bdir + "/model.onnx", true);
+  save_input(x, bdir + "/input.npy");
+  run_reference(bdir);
+  const sq::QuantTensor fake = sq::fake_quant_backbone(*m, x);
+  const auto codes = load_npy_tensor(bdir + "/" + g.output + ".npy") / fake.scale;
+  ASSERT_EQ(codes.sizes(), fake.codes.sizes());
+  EXPECT_LT((codes - codes.round()).abs().max().item<double>(), 1e-3);  // on the quantizer's grid
+  const auto diff = (codes.round() - fake.codes).abs();
+  // Both are float32 computations summed in different orders: a code may differ by one
+  // step where a value lies within rounding error of a tie, nowhere else.
+  EXPECT_LE(diff.max().item<double>(), 1);
+  const int64_t differ = diff.gt(0).sum().item<int64_t>();
+  EXPECT_LE(differ, fake.codes.numel() / 500) << "codes differ";
+  std::printf("QONNX %s: %lld of %lld backbone codes differ from fake quant\n", name.c_str(),
+              static_cast<long long>(differ), static_cast<long long>(fake.codes.numel()));
+  EXPECT_GT(fake.codes.abs().sum().item<double>(), 0);
+
+  // With the heads: the model's two outputs.
+  const std::string fdir = fresh("sq_qonnx_full_" + name);
+  sq::write_qonnx(g, fdir + "/model.onnx", false);
+  save_input(x, fdir + "/input.npy");
+  run_reference(fdir);
+  auto [logits, pos] = m->forward(x);
+  const auto ref_logits = load_npy_tensor(fdir + "/ori_logits.npy");
+  const auto ref_pos = load_npy_tensor(fdir + "/pos.npy");
+  EXPECT_LT((ref_logits - logits.to(torch::kFloat64)).abs().max().item<double>(), 1e-3);
+  EXPECT_LT((ref_pos - pos.to(torch::kFloat64)).abs().max().item<double>(), 1e-3);
+}
+
+TEST(ExportFiles, QonnxPassesTheCheckerAndReproducesFakeQuantPaper) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  expect_qonnx_reproduces_fake_quant(m, c, "paper");
+}
+
+TEST(ExportFiles, QonnxWithBinarizedWeightsUsesBipolarQuant) {
+  const auto c = small_config();
+  auto m = trained_like("w1a2", c);
+  const std::string bytes = sq::qonnx_model_bytes(sq::build_export_graph(*m), true);
+  EXPECT_NE(bytes.find("BipolarQuant"), std::string::npos);
+  expect_qonnx_reproduces_fake_quant(m, c, "w1a2");
+}
+
+TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*m));
+  const std::string dir = fresh("sq_int_graph");
+  sq::write_int_graph(g, dir);
+  const sq::IntegerBackbone from_files(sq::read_int_graph(dir));
+  const sq::IntegerBackbone from_model(*m);
+  const auto x = pixels(2, c, 4);
+  const auto a = from_files.codes(x), b = from_model.codes(x);
+  EXPECT_EQ(a.scale, b.scale);
+  EXPECT_TRUE(torch::equal(a.codes, b.codes));
+  EXPECT_TRUE(torch::equal(a.codes, sq::integer_backbone(*m, x).codes));
+  const sq::Value& out = from_files.engine().graph().value(g.output);
+  EXPECT_EQ(out.type.name(), "UINT4");
+
+  // NumPy: every array graph.json names loads, with the datatype's bounds respected.
+  const std::string script =
+      "import json, numpy as np\n"
+      "d = '" + dir + "'\n"
+      "g = json.load(open(d + '/graph.json'))\n"
+      "n = 0\n"
+      "for node in g['nodes']:\n"
+      "    if node['op'] == 'Conv':\n"
+      "        w = np.load(d + '/' + node['weights'])\n"
+      "        assert w.dtype == np.int8 and w.shape[0] == node['out_channels'], node['name']\n"
+      "        b = int(node['weight_datatype'][3:]) if node['weight_datatype'] != 'BIPOLAR' else 2\n"
+      "        assert np.abs(w).max() <= 2 ** (b - 1) - 1, node['name']\n"
+      "        n += 1\n"
+      "    if node['op'] == 'MultiThreshold':\n"
+      "        t = np.load(d + '/' + node['thresholds'])\n"
+      "        assert t.dtype == np.int64 and (np.diff(t, axis=1) >= 0).all(), node['name']\n"
+      "        n += 1\n"
+      "print(n)\n";
+  std::ofstream(dir + "/check.py") << script;
+  const auto r = run_shell(std::string(SPACEQUANT_PYTHON) + " " + dir + "/check.py");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_GE(std::stoi(r.output), 52 * 2);
+}
+
+TEST(ExportFiles, ReadingABrokenGraphNamesTheFileAndKey) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const std::string dir = fresh("sq_int_graph_broken");
+  sq::write_int_graph(sq::streamline(sq::build_export_graph(*m)), dir);
+  auto j = nlohmann::json::parse(std::ifstream(dir + "/graph.json"));
+  j["nodes"][1].erase("weights");
+  std::ofstream(dir + "/graph.json") << j.dump();
+  const std::string e = error_of([&] { sq::read_int_graph(dir); });
+  EXPECT_NE(e.find("graph.json"), std::string::npos) << e;
+  EXPECT_NE(e.find("'weights'"), std::string::npos) << e;
+}
+
+// Checkpoints for the CLI: a quantized and a Float32 one.
+std::string save(sq::MobileURSONet m, const sq::ModelConfig& c, const std::string& name) {
+  const std::string path = (fs::temp_directory_path() / name).string();
+  sq::CheckpointMeta meta;
+  meta.model = c;
+  sq::save_checkpoint(path, m, meta);
+  return path;
+}
+
+TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
+  const auto c = small_config();
+  const std::string ckpt = save(trained_like("paper", c), c, "sq_export_paper.pt");
+  const std::string out = (fs::temp_directory_path() / "sq_export_cli").string();
+  fs::remove_all(out);
+  auto r = run_cli("export --checkpoint " + ckpt + " --out " + out);
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_NE(r.output.find("features.1.conv.0.0"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("UINT4"), std::string::npos);
+  for (const char* f : {"model.onnx", "int/graph.json", "export.json"}) EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+  const auto meta = nlohmann::json::parse(std::ifstream(out + "/export.json"));
+  EXPECT_EQ(meta["output"]["datatype"], "UINT4");
+
+  // An existing export is kept unless --force, and --force replaces it whole.
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + " --format int");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_NE(r.output.find("--force"), std::string::npos) << r.output;
+  EXPECT_TRUE(fs::exists(out + "/model.onnx"));
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + " --format int --force");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_FALSE(fs::exists(out + "/model.onnx"));  // replaced, not merged
+  EXPECT_TRUE(fs::exists(out + "/int/graph.json"));
+  for (const auto& e : fs::directory_iterator(fs::temp_directory_path()))
+    EXPECT_EQ(e.path().filename().string().find("sq_export_cli."), std::string::npos) << e.path();  // no .partial / .old
+
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "2 --format int,hls");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_NE(r.output.find("'hls'"), std::string::npos) << r.output;
+}
+
+TEST(ExportCli, Float32CheckpointIsAClearError) {
+  const auto c = small_config();
+  const std::string ckpt = save(sq::MobileURSONet(c), c, "sq_export_float.pt");
+  const std::string out = (fs::temp_directory_path() / "sq_export_float_out").string();
+  fs::remove_all(out);
+  const auto r = run_cli("export --checkpoint " + ckpt + " --out " + out + " --format int");
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find("Float32"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(ckpt), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST(ExportCli, UnwritableOutputLeavesNothingBehind) {
+  const auto c = small_config();
+  const std::string ckpt = save(trained_like("paper", c), c, "sq_export_paper2.pt");
+  const std::string blocker = fresh("sq_export_blocker") + "/file";
+  std::ofstream(blocker) << "not a directory";
+  const auto r = run_cli("export --checkpoint " + ckpt + " --out " + blocker + "/out");
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find(blocker + "/out"), std::string::npos) << r.output;
+  EXPECT_EQ(std::distance(fs::directory_iterator(fs::path(blocker).parent_path()), fs::directory_iterator()), 1);
+}
+
+}  // namespace

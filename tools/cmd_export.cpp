@@ -1,0 +1,35 @@
+#include <cstdio>
+
+#include "cli_common.h"
+#include "commands.h"
+#include "export/exporter.h"
+
+namespace sq::cli {
+
+int export_model(int argc, char** argv) {
+  cxxopts::Options o("spacequant export", "Export a quantized checkpoint: QONNX and the integer dataflow graph.");
+  o.add_options()
+    ("checkpoint", "quantized checkpoint (.pt)", cxxopts::value<std::string>())
+    ("out", "output directory (appears whole or not at all)", cxxopts::value<std::string>())
+    ("format", "comma-separated: qonnx, int", cxxopts::value<std::string>()->default_value("qonnx,int"))
+    ("backbone-only", "QONNX without the float heads")
+    ("force", "replace an existing, non-empty --out");
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  require(r, "checkpoint");
+  require(r, "out");
+  ExportOptions opt;
+  opt.checkpoint = r["checkpoint"].as<std::string>();
+  opt.out = r["out"].as<std::string>();
+  opt.formats = parse_export_formats(r["format"].as<std::string>());
+  opt.backbone_only = r.count("backbone-only") > 0;
+  opt.force = r.count("force") > 0;
+  const ExportResult res = export_checkpoint(opt);
+  std::printf("%s", datatype_report(res.graph).c_str());
+  const Value& out = res.graph.value(res.graph.output);
+  std::printf("backbone output '%s': %s, scale %.9g\n", out.name.c_str(), out.type.name().c_str(), out.scale);
+  for (const auto& f : res.files) std::printf("wrote %s/%s\n", opt.out.c_str(), f.c_str());
+  return 0;
+}
+
+}  // namespace sq::cli
