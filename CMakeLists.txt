@@ -21,7 +21,7 @@ find_package(Threads REQUIRED)
 find_package(ONNX REQUIRED)  # libonnx-dev: the protobuf classes of the QONNX writer
 
 # One library holds all the work; the CLI and the tests only link it.
-file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp)
+file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp ${PROJECT_SOURCE_DIR}/src/*/*/*.cpp)
 add_library(spacequant STATIC ${SPACEQUANT_SOURCES})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(spacequant PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen

@@ -7,11 +7,15 @@
 namespace sq::cli {
 
 int export_model(int argc, char** argv) {
-  cxxopts::Options o("spacequant export", "Export a quantized checkpoint: QONNX and the integer dataflow graph.");
+  cxxopts::Options o("spacequant export", "Export a quantized checkpoint: QONNX, the integer dataflow graph, the FPGA folding.");
   o.add_options()
     ("checkpoint", "quantized checkpoint (.pt)", cxxopts::value<std::string>())
     ("out", "output directory (appears whole or not at all)", cxxopts::value<std::string>())
-    ("format", "comma-separated: qonnx, int", cxxopts::value<std::string>()->default_value("qonnx,int"))
+    ("format", "comma-separated: qonnx, int, hls", cxxopts::value<std::string>()->default_value("qonnx,int"))
+    ("target-fps", "hls: frame rate the folding must reach", cxxopts::value<double>()->default_value("250"))
+    ("clock-mhz", "hls: clock of the accelerator", cxxopts::value<double>()->default_value("187.5"))
+    ("board", "hls: resources are reported against this board (zcu104, ultra96)",
+     cxxopts::value<std::string>()->default_value("zcu104"))
     ("backbone-only", "QONNX without the float heads")
     ("force", "replace an existing, non-empty --out");
   cxxopts::ParseResult r;
@@ -24,10 +28,14 @@ int export_model(int argc, char** argv) {
   opt.formats = parse_export_formats(r["format"].as<std::string>());
   opt.backbone_only = r.count("backbone-only") > 0;
   opt.force = r.count("force") > 0;
+  opt.target_fps = r["target-fps"].as<double>();
+  opt.clock_mhz = r["clock-mhz"].as<double>();
+  opt.board = r["board"].as<std::string>();
   const ExportResult res = export_checkpoint(opt);
   std::printf("%s", datatype_report(res.graph).c_str());
   const Value& out = res.graph.value(res.graph.output);
   std::printf("backbone output '%s': %s, scale %.9g\n", out.name.c_str(), out.type.name().c_str(), out.scale);
+  if (res.folding) std::printf("\n%s\n%s", folding_report(*res.folding).c_str(), fifo_report(*res.fifos).c_str());
   for (const auto& f : res.files) std::printf("wrote %s/%s\n", opt.out.c_str(), f.c_str());
   return 0;
 }

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "export/from_model.h"
+#include "export/hls/units.h"
 #include "export/int_format.h"
 #include "export/passes.h"
 #include "export/qonnx.h"
@@ -22,9 +23,10 @@ std::vector<ExportFormat> parse_export_formats(const std::string& list) {
   for (std::string f; std::getline(ss, f, ',');) {
     if (f == "qonnx") out.push_back(ExportFormat::Qonnx);
     else if (f == "int") out.push_back(ExportFormat::Int);
-    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int (comma-separated)");
+    else if (f == "hls") out.push_back(ExportFormat::Hls);
+    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int, hls (comma-separated)");
   }
-  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int (comma-separated)");
+  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int, hls (comma-separated)");
   return out;
 }
 
@@ -39,6 +41,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   ExportResult result;
   result.graph = streamline(frontend);
 
+  const Board board = board_by_name(o.board);  // bad names fail before anything is written
   StagedDir dir(o.out, o.force, "export directory");
   nlohmann::json formats = nlohmann::json::array();
   for (ExportFormat f : o.formats) {
@@ -46,12 +49,24 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only);
       result.files.push_back("model.onnx");
       formats.push_back("qonnx");
-    } else {
+    } else if (f == ExportFormat::Int) {
       const std::string sub = join_path(dir.path(), "int");
       std::filesystem::create_directories(sub);
       write_int_graph(result.graph, sub);
       result.files.push_back("int/graph.json");
       formats.push_back("int");
+    } else {
+      const std::string sub = join_path(dir.path(), "hls");
+      std::filesystem::create_directories(sub);
+      result.folding = solve_folding(dataflow_units(result.graph), o.target_fps, o.clock_mhz, board);
+      result.fifos = simulate_fifos(*result.folding);
+      nlohmann::json config = folding_config_json(*result.folding);
+      add_fifo_depths(config, *result.fifos);
+      write_json_atomic(join_path(sub, "folding.json"), config);
+      write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
+      result.files.push_back("hls/folding.json");
+      result.files.push_back("hls/folding.md");
+      formats.push_back("hls");
     }
   }
   write_json_atomic(join_path(dir.path(), "export.json"),

@@ -2,17 +2,22 @@
 // written into a directory that appears whole or not at all (util/fs.h StagedDir):
 //   DIR/model.onnx      --format qonnx (export/qonnx.h)
 //   DIR/int/            --format int: graph.json + .npy arrays (export/int_format.h)
+//   DIR/hls/            --format hls: folding.json (FINN folding config) and
+//                       folding.md (per-unit cycles and resources) (export/hls/folding.h)
 //   DIR/export.json     what was exported: checkpoint, bit widths, formats, files
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "export/graph.h"
+#include "export/hls/fifo_sim.h"
+#include "export/hls/folding.h"
 
 namespace sq {
 
-enum class ExportFormat { Qonnx, Int };
+enum class ExportFormat { Qonnx, Int, Hls };
 // "qonnx,int" -> formats; errors name the value and what is allowed.
 std::vector<ExportFormat> parse_export_formats(const std::string& list);
 
@@ -21,10 +26,15 @@ struct ExportOptions {
   std::vector<ExportFormat> formats{ExportFormat::Qonnx, ExportFormat::Int};
   bool backbone_only = false;  // QONNX without the float heads
   bool force = false;          // replace an existing non-empty DIR
+  // --format hls: folding for this frame rate at this clock, resources on this board.
+  double target_fps = 250, clock_mhz = 187.5;
+  std::string board = "zcu104";
 };
 
 struct ExportResult {
   ExportGraph graph;  // streamlined
+  std::optional<FoldingPlan> folding;  // with --format hls
+  std::optional<FifoSimulation> fifos;
   std::vector<std::string> files;  // relative to DIR
 };
 

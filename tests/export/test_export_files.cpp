@@ -193,9 +193,26 @@ TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
   for (const auto& e : fs::directory_iterator(fs::temp_directory_path()))
     EXPECT_EQ(e.path().filename().string().find("sq_export_cli."), std::string::npos) << e.path();  // no .partial / .old
 
-  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "2 --format int,hls");
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "2 --format int,vhdl");
   EXPECT_NE(r.rc, 0);
-  EXPECT_NE(r.output.find("'hls'"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("'vhdl'"), std::string::npos) << r.output;
+
+  // hls: the folding for a frame rate, as FINN's folding config and a report.
+  fs::remove_all(out + "3");
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "3 --format hls --target-fps 2000");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_NE(r.output.find("target met"), std::string::npos) << r.output;
+  const auto folding = nlohmann::json::parse(std::ifstream(out + "3/hls/folding.json"));
+  EXPECT_TRUE(folding.contains("Defaults"));
+  EXPECT_EQ(folding["features.18.0"]["op_type"], "MVAU");
+  EXPECT_EQ(folding["features.3.add"]["inFIFODepths"].size(), 2u);  // shortcut and branch
+  EXPECT_NE(r.output.find("FIFOs:"), std::string::npos) << r.output;
+  EXPECT_TRUE(fs::exists(out + "3/hls/folding.md"));
+  fs::remove_all(out + "4");
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "4 --format hls --board pynq");
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find("'pynq'"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out + "4"));
 }
 
 TEST(ExportCli, Float32CheckpointIsAClearError) {
