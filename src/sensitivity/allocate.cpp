@@ -59,7 +59,7 @@ namespace {
 
 Allocation finish(const std::vector<int>& bits, const std::vector<LayerCost>& costs, const LayerTable& table,
                   int act_bits) {
-  Allocation a{bits, 0, 0, BitWidthConfig::preset("int8", table)};
+  Allocation a{bits, 0, 0, 0, BitWidthConfig::preset("int8", table)};
   nlohmann::json j = {{"format", BitWidthConfig::kFormat},
                       {"input_bits", 8},
                       {"default", {{"weight_bits", 8}, {"act_bits", act_bits}}},
@@ -76,11 +76,34 @@ Allocation finish(const std::vector<int>& bits, const std::vector<LayerCost>& co
 
 }  // namespace
 
+BudgetCosts weight_memory_costs(const LayerTable& table, const std::vector<int>& candidates) {
+  BudgetCosts c;
+  for (const auto& l : table.layers()) {
+    std::map<int, int64_t> per_bits;
+    for (int b = 1; b <= 8; ++b) per_bits[b] = l.params * b;
+    c.cost.push_back(per_bits);
+  }
+  return c;
+}
+
 Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable& table, double weight_kbits,
                            const std::vector<int>& candidates, int act_bits, const std::vector<int>& fixed) {
+  return allocate_with_costs(costs, table, weight_memory_costs(table, candidates), weight_kbits, candidates, act_bits,
+                             fixed);
+}
+
+Allocation allocate_with_costs(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& bc,
+                               double budget_in_unit, const std::vector<int>& candidates, int act_bits,
+                               const std::vector<int>& fixed) {
   SQ_CHECK(!candidates.empty(), "allocate: the candidate bit widths are empty");
   for (int b : candidates) SQ_CHECK(b >= 1 && b <= 8, "allocate: candidate bit width " << b << " is not in 1..8");
-  const int64_t budget = static_cast<int64_t>(std::floor(weight_kbits * 1000.0 + 1e-6));
+  SQ_CHECK(bc.cost.size() == costs.size(), "allocate: budget costs for " << bc.cost.size() << " layers, sweep has " << costs.size());
+  const int64_t budget = static_cast<int64_t>(std::floor(budget_in_unit * bc.scale + 1e-6));
+  auto cost_of = [&](size_t i, int b) {
+    const auto it = bc.cost[i].find(b);
+    SQ_CHECK(it != bc.cost[i].end(), "allocate: no " << bc.unit << " cost for layer " << i << " at " << b << " bits");
+    return it->second;
+  };
   const size_t n = costs.size();
 
   // Pareto dynamic program over layers: states (cost in bits, loss) where no state is
@@ -101,17 +124,20 @@ Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable
   };
   for (size_t i = n; i-- > 0;) {
     const auto o = options(i);
-    min_rest[i] = min_rest[i + 1] + costs[i].params * *std::min_element(o.begin(), o.end());
+    int64_t cheapest = cost_of(i, o.front());
+    for (int b : o) cheapest = std::min(cheapest, cost_of(i, b));
+    min_rest[i] = min_rest[i + 1] + cheapest;
   }
-  SQ_CHECK(min_rest[0] <= budget, "allocate: --weight-kbits " << weight_kbits << " is below the smallest possible ("
-                                                              << min_rest[0] / 1000.0 << " kbits with the candidates)");
+  SQ_CHECK(min_rest[0] <= budget, "allocate: the budget of " << budget_in_unit << " " << bc.unit
+                                                             << " is below the smallest possible ("
+                                                             << min_rest[0] / bc.scale << " " << bc.unit << " with the candidates)");
   for (size_t i = 0; i < n; ++i) {
     std::vector<State> next;
     const auto& front = fronts[i];
     for (int b : options(i)) {
       const double loss = predicted_loss(costs[i], b);
       for (size_t k = 0; k < front.size(); ++k) {
-        const int64_t cost = front[k].cost + costs[i].params * b;
+        const int64_t cost = front[k].cost + cost_of(i, b);
         if (cost + min_rest[i + 1] > budget) continue;
         next.push_back({cost, front[k].loss + loss, static_cast<int>(k), b});
       }
@@ -134,7 +160,9 @@ Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable
     bits[i] = fronts[i + 1][k].bits;
     k = fronts[i + 1][k].prev;
   }
-  return finish(bits, costs, table, act_bits);
+  Allocation a = finish(bits, costs, table, act_bits);
+  a.budget_used = static_cast<double>(last[best].cost) / bc.scale;
+  return a;
 }
 
 Allocation allocate_paper(const std::vector<LayerCost>& costs, const LayerTable& table) {

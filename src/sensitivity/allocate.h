@@ -34,11 +34,25 @@ struct Allocation {
   std::vector<int> weight_bits;  // per layer
   double predicted_loss = 0;
   double weight_kbits = 0;  // sum params * bits / 1000
+  double budget_used = 0;   // in the budget's unit
   BitWidthConfig config;
 };
 
-// Exact: minimizes the sum of predicted losses with sum(params * bits) <= budget.
-// `fixed` (optional, per layer, 0 = free) pins a layer to given bits.
+// What a budget counts, per layer and candidate weight bits: weight memory in bits
+// (params x bits), or the FPGA LUTs of the layer's unit (export/hls/layer_cost.h).
+struct BudgetCosts {
+  std::string unit = "kbits";  // how the budget is named in messages
+  double scale = 1000;         // budget in `unit` = cost / scale
+  std::vector<std::map<int, int64_t>> cost;  // [layer][bits]
+};
+BudgetCosts weight_memory_costs(const LayerTable& table, const std::vector<int>& candidates);
+
+// Exact: minimizes the sum of predicted losses with the summed cost <= budget (in the
+// costs' unit). `fixed` (optional, per layer, 0 = free) pins a layer to given bits.
+Allocation allocate_with_costs(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& budget_costs,
+                               double budget, const std::vector<int>& candidates, int act_bits = 4,
+                               const std::vector<int>& fixed = {});
+// The same with the weight-memory costs: sum(params * bits) <= weight_kbits.
 Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable& table, double weight_kbits,
                            const std::vector<int>& candidates, int act_bits = 4,
                            const std::vector<int>& fixed = {});

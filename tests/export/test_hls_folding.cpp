@@ -9,6 +9,7 @@
 #include "export/from_model.h"
 #include "export/hls/fifo_sim.h"
 #include "export/hls/folding.h"
+#include "export/hls/layer_cost.h"
 #include "export/hls/units.h"
 #include "export/passes.h"
 #include "support/quant_models.h"
@@ -232,6 +233,40 @@ TEST(FifoSimulation, WholeModelFifos) {
       deepest_to = f.to;
     }
   EXPECT_NE(deepest_to.find(".add"), std::string::npos) << deepest_to;
+}
+
+}  // namespace
+
+namespace {
+
+TEST(LutBudget, CostsGrowWithBitsAndTheAllocationStaysWithinTheBudget) {
+  const sq::LayerTable table = sq::LayerTable::build(sq::ModelConfig{});
+  const std::vector<int> cand = {3, 4, 6, 8};
+  const sq::BudgetCosts luts = sq::lut_costs(table, cand, 4, 250, 187.5, sq::board_by_name("zcu104"));
+  ASSERT_EQ(luts.cost.size(), 52u);
+  int64_t at3 = 0, at8 = 0;
+  for (const auto& per_bits : luts.cost) {
+    EXPECT_LE(per_bits.at(3), per_bits.at(8));
+    at3 += per_bits.at(3);
+    at8 += per_bits.at(8);
+  }
+  EXPECT_LT(at3, at8);
+  // Sensitivities: layer 1 hurts most, then 0 and 2; a budget halfway between all-3
+  // and all-8 bits.
+  std::vector<sq::LayerCost> costs(52);
+  for (int i = 0; i < 52; ++i) {
+    costs[i].params = table.at(i).params;
+    costs[i].delta_at[1] = i == 1 ? 2.0 : i == 0 ? 1.0 : i == 2 ? 0.8 : 0.01;
+  }
+  const double budget = 0.5 * static_cast<double>(at3 + at8);
+  const sq::Allocation a = sq::allocate_with_costs(costs, table, luts, budget, cand);
+  double used = 0;
+  for (int i = 0; i < 52; ++i) used += static_cast<double>(luts.cost[i].at(a.weight_bits[i]));
+  EXPECT_DOUBLE_EQ(used, a.budget_used);
+  EXPECT_LE(used, budget);
+  EXPECT_EQ(a.weight_bits[1], 8);  // the most sensitive layer gets the most bits
+  EXPECT_NE(sq::test::error_of([&] { sq::allocate_with_costs(costs, table, luts, 0.5 * at3, cand); }).find("LUTs"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -158,6 +158,14 @@ TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
   const auto b = sq::BitWidthConfig::load(dir + "/b.json", table());
   EXPECT_LE(sq::weight_kbits(b, table()), sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table()));
   EXPECT_THAT(budget.output, ::testing::HasSubstr("predicted ESA loss"));
+  // A LUT budget: the FPGA cost model's LUTs of the conv units at 250 FPS.
+  auto luts = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --lut-budget 2000000 --out " + dir +
+                                "/l.json");
+  ASSERT_EQ(luts.rc, 0) << luts.output;
+  EXPECT_THAT(luts.output, ::testing::HasSubstr("budget 2000000.0 LUTs"));
+  auto tiny = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --lut-budget 1000 --out " + dir + "/t.json");
+  EXPECT_NE(tiny.rc, 0);
+  EXPECT_THAT(tiny.output, ::testing::HasSubstr("LUTs with the candidates"));
   // A sweep that misses layers needs --allow-partial.
   const std::string part = dir + "/part.jsonl";
   auto rows = sweep_with_deltas(delta);
