@@ -104,6 +104,21 @@ std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* obse
     const Node& n = g_.nodes[i];
     const Value& out = g_.value(n.output);
     if (values.count(n.output)) continue;  // a MultiThreshold done with its conv
+    if (n.op == OpType::Conv) {  // with its MultiThreshold; no accumulator tensor is kept
+      const Node& mt = *g_.consumers(n.output)[0];
+      const Value& in = g_.value(n.inputs[0]);
+      ObservedRange* seen = observed ? &(*observed)[n.output] : nullptr;
+      Codes& t = values[mt.output];
+      if (wide_accumulator(n.name))
+        conv_threshold<int64_t>(n, mt, in, out, values.at(n.inputs[0]), t, seen);
+      else
+        conv_threshold<int32_t>(n, mt, in, out, values.at(n.inputs[0]), t, seen);
+      if (observed) {
+        ObservedRange& r = (*observed)[mt.output];
+        for (int32_t v : t) r.add(v);
+      }
+      continue;
+    }
     Codes& y = values[n.output];
     switch (n.op) {
       case OpType::Quant: {
@@ -117,22 +132,6 @@ std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* obse
         }
         break;
       }
-      case OpType::Conv: {
-        const Node& mt = *g_.consumers(n.output)[0];
-        const Value& in = g_.value(n.inputs[0]);
-        ObservedRange* seen = observed ? &(*observed)[n.output] : nullptr;
-        Codes& t = values[mt.output];
-        if (wide_accumulator(n.name))
-          conv_threshold<int64_t>(n, mt, in, out, values.at(n.inputs[0]), t, seen);
-        else
-          conv_threshold<int32_t>(n, mt, in, out, values.at(n.inputs[0]), t, seen);
-        if (observed) {
-          ObservedRange& r = (*observed)[mt.output];
-          for (int32_t v : t) r.add(v);
-        }
-        values.erase(n.output);  // no accumulator tensor is kept
-        continue;
-      }
       case OpType::MultiThreshold:
         threshold(n, g_.value(n.inputs[0]), values.at(n.inputs[0]), y);
         break;
@@ -144,8 +143,9 @@ std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* obse
         for (size_t j = 0; j < a.size(); ++j) y[j] = a[j] + b[j];
         break;
       }
+      case OpType::Conv:
       case OpType::BatchNorm:
-        SQ_FAIL("integer engine: batch norm in the graph");
+        SQ_FAIL("integer engine: unexpected " << op_type_name(n.op) << " '" << n.name << "'");
     }
     if (observed) {
       ObservedRange& r = (*observed)[n.output];

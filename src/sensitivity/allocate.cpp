@@ -76,7 +76,7 @@ Allocation finish(const std::vector<int>& bits, const std::vector<LayerCost>& co
 
 }  // namespace
 
-BudgetCosts weight_memory_costs(const LayerTable& table, const std::vector<int>& candidates) {
+BudgetCosts weight_memory_costs(const LayerTable& table) {
   BudgetCosts c;
   for (const auto& l : table.layers()) {
     std::map<int, int64_t> per_bits;
@@ -88,7 +88,7 @@ BudgetCosts weight_memory_costs(const LayerTable& table, const std::vector<int>&
 
 Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable& table, double weight_kbits,
                            const std::vector<int>& candidates, int act_bits, const std::vector<int>& fixed) {
-  return allocate_with_costs(costs, table, weight_memory_costs(table, candidates), weight_kbits, candidates, act_bits,
+  return allocate_with_costs(costs, table, weight_memory_costs(table), weight_kbits, candidates, act_bits,
                              fixed);
 }
 

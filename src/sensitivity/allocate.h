@@ -45,7 +45,7 @@ struct BudgetCosts {
   double scale = 1000;         // budget in `unit` = cost / scale
   std::vector<std::map<int, int64_t>> cost;  // [layer][bits]
 };
-BudgetCosts weight_memory_costs(const LayerTable& table, const std::vector<int>& candidates);
+BudgetCosts weight_memory_costs(const LayerTable& table);
 
 // Exact: minimizes the sum of predicted losses with the summed cost <= budget (in the
 // costs' unit). `fixed` (optional, per layer, 0 = free) pins a layer to given bits.
