@@ -22,7 +22,17 @@ find_package(ONNX REQUIRED)  # libonnx-dev: the protobuf classes of the QONNX wr
 
 # One library holds all the work; the CLI and the tests only link it.
 file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp ${PROJECT_SOURCE_DIR}/src/*/*/*.cpp)
-add_library(spacequant STATIC ${SPACEQUANT_SOURCES})
+# The HLS library, g++ shim and C-simulation driver that export --format hls writes
+# out travel inside the binary (cmake/embed_files.cmake).
+file(GLOB_RECURSE HLS_LIBRARY_FILES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/export/hls/lib/*)
+set(HLS_LIBRARY_CPP ${PROJECT_BINARY_DIR}/generated/hls_library_files.cpp)
+add_custom_command(OUTPUT ${HLS_LIBRARY_CPP}
+                   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR}/src/export/hls/lib -DOUT=${HLS_LIBRARY_CPP}
+                           -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                   DEPENDS ${HLS_LIBRARY_FILES} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                   COMMENT "Embedding the HLS library")
+set_source_files_properties(${HLS_LIBRARY_CPP} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(spacequant PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
                       nlohmann_json::nlohmann_json Threads::Threads onnx_proto)

@@ -16,5 +16,6 @@ int bench(int argc, char** argv);
 int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
 int export_model(int argc, char** argv);
+int csim(int argc, char** argv);
 
 }  // namespace sq::cli

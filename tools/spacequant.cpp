@@ -26,7 +26,8 @@ const Command kCommands[] = {
     {"score", sq::cli::score, "score a submission CSV against labels"},
     {"sensitivity", sq::cli::sensitivity, "layer sensitivity sweep: run, merge, plot"},
     {"allocate", sq::cli::allocate, "bit-width config from a sensitivity sweep"},
-    {"export", sq::cli::export_model, "export a quantized checkpoint: QONNX, integer graph"},
+    {"export", sq::cli::export_model, "export a quantized checkpoint: QONNX, integer graph, HLS C++"},
+    {"csim", sq::cli::csim, "C-simulate the exported HLS C++ against the integer engine, bit for bit"},
     {"bench", sq::cli::bench, "benchmarks: train-step, infer, loader (JSON)"},
 };
 

@@ -2,11 +2,13 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "export/from_model.h"
+#include "export/hls/codegen.h"
 #include "export/hls/units.h"
 #include "export/int_format.h"
 #include "export/passes.h"
@@ -44,7 +46,11 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   const Board board = board_by_name(o.board);  // bad names fail before anything is written
   StagedDir dir(o.out, o.force, "export directory");
   nlohmann::json formats = nlohmann::json::array();
-  for (ExportFormat f : o.formats) {
+  // csim checks the HLS project against the integer graph: hls brings int along.
+  std::vector<ExportFormat> wanted = o.formats;
+  const auto has = [&](ExportFormat f) { return std::find(wanted.begin(), wanted.end(), f) != wanted.end(); };
+  if (has(ExportFormat::Hls) && !has(ExportFormat::Int)) wanted.insert(wanted.begin(), ExportFormat::Int);
+  for (ExportFormat f : wanted) {
     if (f == ExportFormat::Qonnx) {
       write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only);
       result.files.push_back("model.onnx");
@@ -66,6 +72,12 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
       result.files.push_back("hls/folding.json");
       result.files.push_back("hls/folding.md");
+      for (const auto& [path, text] : generate_hls(result.graph, *result.folding, *result.fifos)) {
+        const std::string file = join_path(sub, path);
+        std::filesystem::create_directories(std::filesystem::path(file).parent_path());
+        write_file_atomic(file, text);
+      }
+      result.files.push_back("hls/top.cpp");
       formats.push_back("hls");
     }
   }

@@ -2,8 +2,11 @@
 // written into a directory that appears whole or not at all (util/fs.h StagedDir):
 //   DIR/model.onnx      --format qonnx (export/qonnx.h)
 //   DIR/int/            --format int: graph.json + .npy arrays (export/int_format.h)
-//   DIR/hls/            --format hls: folding.json (FINN folding config) and
-//                       folding.md (per-unit cycles and resources) (export/hls/folding.h)
+//   DIR/hls/            --format hls (with int/, which csim compares against):
+//                       folding.json (FINN folding config), folding.md (per-unit cycles
+//                       and resources, FIFOs) (export/hls/folding.h), and the HLS C++
+//                       project: top.cpp, params/*.h, the sq_hls library, the g++ shim,
+//                       csim_main.cpp, CMakeLists.txt, design.json (export/hls/codegen.h)
 //   DIR/export.json     what was exported: checkpoint, bit widths, formats, files
 #pragma once
 

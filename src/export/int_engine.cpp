@@ -96,6 +96,19 @@ IntegerEngine::IntegerEngine(ExportGraph graph) : g_(std::move(graph)) {
   }
 }
 
+std::vector<int32_t> IntegerEngine::quantize_input(const float* image) const {
+  // The input quantizer: the graph's one float step, as quant/integer_engine.cpp.
+  const Node& n = *g_.consumers(g_.input).at(0);
+  const IntRange r = n.quant.range();
+  const int64_t count = numel(g_.value(n.output).shape);
+  std::vector<int32_t> y(count);
+  for (int64_t j = 0; j < count; ++j) {
+    const double q = std::nearbyint(static_cast<double>(image[j]) / n.quant.scale);
+    y[j] = static_cast<int32_t>(std::min<double>(std::max<double>(q, r.qmin), r.qmax));
+  }
+  return y;
+}
+
 bool IntegerEngine::wide_accumulator(const std::string& conv) const { return g_.value(conv).type.bits > 32; }
 
 std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* observed) const {
@@ -121,17 +134,9 @@ std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* obse
     }
     Codes& y = values[n.output];
     switch (n.op) {
-      case OpType::Quant: {
-        // The input quantizer: the graph's one float step, as quant/integer_engine.cpp.
-        const IntRange r = n.quant.range();
-        const int64_t count = numel(out.shape);
-        y.resize(count);
-        for (int64_t j = 0; j < count; ++j) {
-          const double q = std::nearbyint(static_cast<double>(image[j]) / n.quant.scale);
-          y[j] = static_cast<int32_t>(std::min<double>(std::max<double>(q, r.qmin), r.qmax));
-        }
+      case OpType::Quant:
+        y = quantize_input(image);
         break;
-      }
       case OpType::MultiThreshold:
         threshold(n, g_.value(n.inputs[0]), values.at(n.inputs[0]), y);
         break;

@@ -36,6 +36,9 @@ class IntegerEngine {
   // included.
   std::vector<int32_t> run(const float* image, ObservedRanges* observed = nullptr) const;
 
+  // The input quantizer's codes of an image [3, H, W] (what an accelerator is fed).
+  std::vector<int32_t> quantize_input(const float* image) const;
+
   const ExportGraph& graph() const { return g_; }
   const Value& output() const { return g_.value(g_.output); }
   // Whether a conv accumulates in int64 (its accumulator needs more than 32 bits).

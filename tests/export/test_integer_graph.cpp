@@ -130,23 +130,6 @@ TEST(IntegerGraph, PassesRefuseWhatTheyCannotLower) {
   EXPECT_NE(error_of([&] { sq::fold_batchnorm(f); }).find("reads the float value 'input'"), std::string::npos);
 }
 
-// 8-bit everything except two binarized layers (a depthwise and a projection).
-sq::MobileURSONet binarized_model(const sq::ModelConfig& c) {
-  const nlohmann::json j = {{"format", sq::BitWidthConfig::kFormat},
-                            {"default", {{"weight_bits", 8}, {"act_bits", 8}}},
-                            {"layers", {{"4", {{"weight_bits", 1}}}, {"5", {{"weight_bits", 1}}}}}};
-  torch::manual_seed(3);
-  sq::MobileURSONet m(c, sq::BitWidthConfig::from_json(j, sq::LayerTable::build(c), "binarized"));
-  m->eval();
-  sq::start_calibration(*m);
-  {
-    torch::NoGradGuard g;
-    m->forward(pixels(4, c, 1));
-  }
-  sq::finish_calibration(*m);
-  return m;
-}
-
 // Engine codes == the model's integer-exact evaluation on every element, the same poses,
 // sorted thresholds, and every value (accumulators too) inside its datatype.
 void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, const std::string& what) {
@@ -201,7 +184,7 @@ TEST(IntegerGraph, EngineEqualsTheModelBitForBitPaper) {
 
 TEST(IntegerGraph, EngineEqualsTheModelBitForBitWithBinarizedLayers) {
   const auto c = small_config();
-  auto m = binarized_model(c);
+  auto m = binarized_model(c, 8);
   const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*m));
   EXPECT_EQ(g.node("features.2.conv.1.0").conv.weight_type().name(), "BIPOLAR");  // layer 4: depthwise
   EXPECT_EQ(g.node("features.2.conv.0.0").conv.weight_type().name(), "INT8");

@@ -62,4 +62,22 @@ inline sq::MobileURSONet trained_like(const std::string& preset, const sq::Model
   return m;
 }
 
+// `bits` everywhere except two binarized layers (a depthwise and a projection),
+// activation scales calibrated.
+inline sq::MobileURSONet binarized_model(const sq::ModelConfig& c, int bits) {
+  const nlohmann::json j = {{"format", sq::BitWidthConfig::kFormat},
+                            {"default", {{"weight_bits", bits}, {"act_bits", bits}}},
+                            {"layers", {{"4", {{"weight_bits", 1}}}, {"5", {{"weight_bits", 1}}}}}};
+  torch::manual_seed(3);
+  sq::MobileURSONet m(c, sq::BitWidthConfig::from_json(j, sq::LayerTable::build(c), "binarized"));
+  m->eval();
+  sq::start_calibration(*m);
+  {
+    torch::NoGradGuard g;
+    m->forward(pixels(4, c, 1));
+  }
+  sq::finish_calibration(*m);
+  return m;
+}
+
 }  // namespace sq::test

@@ -31,6 +31,7 @@ std::vector<Unit> dataflow_units(const ExportGraph& g) {
     u.out_channels = o.shape[0];
     u.ofm_h = o.shape[1];
     u.ofm_w = o.shape[2];
+    u.output = out;
     u.input_bits = bits_of(in);
     u.output_bits = bits_of(out);
   };
@@ -42,6 +43,7 @@ std::vector<Unit> dataflow_units(const ExportGraph& g) {
     dup.name = value + ".dup";
     dup.kind = UnitKind::DuplicateStreams;
     dup.inputs = {unit};
+    dup.input_values = {value};
     geometry(dup, value, value);
     SQ_CHECK(g.consumers(value).size() == 2, "HLS: value '" << value << "' has more than two readers");
     units.push_back(dup);
@@ -63,6 +65,7 @@ std::vector<Unit> dataflow_units(const ExportGraph& g) {
     Unit u;
     u.name = n.name;
     for (const auto& in : n.inputs) u.inputs.push_back(input_of(in));
+    u.input_values = n.inputs;
     switch (n.op) {
       case OpType::Conv: {
         const Node& mt = *g.consumers(n.output).at(0);

@@ -24,6 +24,8 @@ struct Unit {
   std::string name;                 // the graph node's name (Conv: the layer's)
   UnitKind kind = UnitKind::MVAU;
   std::vector<std::string> inputs;  // producing units, "input" for the pixel stream
+  std::vector<std::string> input_values;  // the graph values they carry
+  std::string output;               // the graph value this unit's stream carries
   int64_t channels = 0;             // input channels (VVAU and element-wise: C)
   int64_t out_channels = 0;         // MVAU: MH
   int64_t kernel = 1, stride = 1, pad = 0;

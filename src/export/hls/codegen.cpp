@@ -1,0 +1,360 @@
+#include "export/hls/codegen.h"
+
+#include <cctype>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "util/error.h"
+
+namespace sq {
+
+namespace {
+
+// A C identifier for unit i: "u07_features_3_conv_0_0".
+std::string ident(size_t i, const std::string& name) {
+  char prefix[32];
+  std::snprintf(prefix, sizeof prefix, "u%02zu_", i);
+  std::string id = prefix;
+  for (char c : name) id += std::isalnum(static_cast<unsigned char>(c)) ? c : '_';
+  return id;
+}
+
+std::string quoted(const std::string& s) { return "\"" + s + "\""; }
+
+const Node& node_named(const ExportGraph& g, const std::string& name) {
+  for (const Node& n : g.nodes)
+    if (n.name == name) return n;
+  SQ_FAIL("HLS: no node '" << name << "' in the export graph");
+}
+
+// The stream word's element type of a value.
+struct Elements {
+  int bits = 8;
+  bool is_signed = false;
+};
+Elements elements_of(const Value& v) { return {v.type.bits, v.type.is_signed}; }
+
+// One stream as its reader sees it.
+struct Stream {
+  std::string var;
+  int64_t elems = 1;  // elements per word
+  Elements type;
+  int64_t elements_per_frame = 0;
+  int64_t width() const { return elems * type.bits; }
+  int64_t words() const { return elements_per_frame / elems; }
+};
+
+// Writes a flat, brace-elided initializer, twelve numbers a line.
+class ArrayWriter {
+ public:
+  explicit ArrayWriter(std::ostringstream& out) : out_(out) {}
+  void add(const std::string& literal) {
+    out_ << (n_ % 12 == 0 ? (n_ ? ",\n  " : "  ") : ", ") << literal;
+    ++n_;
+  }
+
+ private:
+  std::ostringstream& out_;
+  int64_t n_ = 0;
+};
+
+std::string hex(uint64_t v) {
+  char b[24];
+  std::snprintf(b, sizeof b, "0x%llxull", static_cast<unsigned long long>(v));
+  return b;
+}
+
+// Packs `count` weights of `bits` each (BIPOLAR: one bit, 1 for +1) into 64-bit limbs.
+std::vector<uint64_t> pack_weights(const std::vector<int64_t>& w, int bits, bool bipolar) {
+  const int b = bipolar ? 1 : bits;
+  std::vector<uint64_t> limbs((w.size() * b + 63) / 64, 0);
+  for (size_t i = 0; i < w.size(); ++i) {
+    const uint64_t raw = bipolar ? (w[i] > 0 ? 1 : 0) : static_cast<uint64_t>(w[i]) & ((uint64_t(1) << b) - 1);
+    const size_t lo = i * b;
+    limbs[lo / 64] |= raw << (lo % 64);
+    if ((lo % 64) + b > 64) limbs[lo / 64 + 1] |= raw >> (64 - lo % 64);
+  }
+  return limbs;
+}
+
+// params/<unit>.h: the weight memory (PE x tiles x limbs), thresholds (PE x folds x
+// levels) and their directions.
+std::string params_header(const std::string& id, const std::string& comment, const std::vector<std::vector<uint64_t>>* weights,
+                          int64_t pe, int64_t tiles, int64_t limbs, const MultiThreshold& mt) {
+  std::ostringstream out;
+  out << "// " << comment << "\n#pragma once\n\n#include <cstdint>\n\nnamespace " << id << " {\n\n";
+  if (weights) {
+    out << "static const uint64_t weights[" << pe << "][" << tiles << "][" << limbs << "] = {\n";
+    ArrayWriter a(out);
+    for (const auto& word : *weights)
+      for (uint64_t limb : word) a.add(hex(limb));
+    out << "};\n\n";
+  }
+  const int64_t channels = mt.channels(), folds = channels / pe;
+  const int64_t levels = channels ? static_cast<int64_t>(mt.thresholds[0].size()) : 0;
+  out << "static const int64_t thresholds[" << pe << "][" << folds << "][" << levels << "] = {\n";
+  {
+    ArrayWriter a(out);
+    for (int64_t p = 0; p < pe; ++p)
+      for (int64_t nf = 0; nf < folds; ++nf)
+        for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
+  }
+  out << "};\n\nstatic const bool increasing[" << pe << "][" << folds << "] = {\n";
+  {
+    ArrayWriter a(out);
+    for (int64_t p = 0; p < pe; ++p)
+      for (int64_t nf = 0; nf < folds; ++nf) a.add(mt.increasing[nf * pe + p] ? "true" : "false");
+  }
+  out << "};\n\n}  // namespace " << id << "\n";
+  return out.str();
+}
+
+// Walks the folded units in dataflow order and writes top.cpp's body and the params.
+class PipelineWriter {
+ public:
+  PipelineWriter(const ExportGraph& g, const FoldingPlan& plan, const FifoSimulation& fifos) : g_(g), plan_(plan) {
+    for (const FifoDepth& f : fifos.fifos) depth_[{f.from, f.to}] = f.depth_words;
+    for (const FoldedUnit& fu : plan.units)
+      for (const auto& in : fu.unit.inputs) readers_[in].push_back(fu.unit.name);
+    const Value& in = g.value(g.input);
+    const Node& quant = *g.consumers(g.input).at(0);
+    const Value& codes = g.value(quant.output);
+    input_ = {"in", in.shape[0], elements_of(codes), in.shape[0] * in.shape[1] * in.shape[2]};
+    outputs_["input"] = {input_};
+  }
+
+  void write(std::map<std::string, std::string>& files, nlohmann::json& design) {
+    nlohmann::json units = nlohmann::json::array();
+    for (size_t i = 0; i < plan_.units.size(); ++i) {
+      const FoldedUnit& fu = plan_.units[i];
+      const std::string id = ident(i, fu.unit.name);
+      std::vector<std::string> counters{fu.unit.name};
+      unit(fu, id, files, counters);
+      units.push_back({{"name", fu.unit.name},
+                       {"kind", unit_kind_name(fu.unit.kind)},
+                       {"pe", fu.folding.pe},
+                       {"simd", fu.folding.simd},
+                       {"estimated_cycles", fu.cycles},
+                       {"counters", counters}});
+    }
+    design["units"] = units;
+    design["converters"] = converters_;
+    design["input"] = {{"shape", g_.value(g_.input).shape}, {"bits", input_.type.bits}, {"signed", input_.type.is_signed},
+                       {"elements_per_word", input_.elems}};
+    design["output"] = {{"value", g_.output}, {"shape", g_.value(g_.output).shape}, {"bits", output_.type.bits},
+                        {"signed", output_.type.is_signed}, {"elements_per_word", output_.elems}};
+
+    std::ostringstream top;
+    top << "// The dataflow pipeline: one call per unit, streams between them (generated by\n"
+           "// spacequant export --format hls; folding and FIFO depths in folding.json).\n"
+           "#include \"top.h\"\n\n#include \"sq_hls/mvau.h\"\n#include \"sq_hls/sliding_window.h\"\n"
+           "#include \"sq_hls/stream_ops.h\"\n#include \"sq_hls/thresholding.h\"\n#include \"sq_hls/vvau.h\"\n\n"
+        << includes_.str() << "\nvoid spacequant_top(hls::stream<ap_uint<SQ_IN_WIDTH>>& in, hls::stream<ap_uint<SQ_OUT_WIDTH>>& out) {\n"
+        << "#pragma HLS INTERFACE axis port=in\n#pragma HLS INTERFACE axis port=out\n#pragma HLS DATAFLOW\n"
+        << decl_.str() << "\n" << body_.str() << "}\n";
+    files["top.cpp"] = top.str();
+
+    const auto& in_shape = g_.value(g_.input).shape;
+    const auto& out_shape = g_.value(g_.output).shape;
+    std::ostringstream h;
+    h << "// The generated pipeline's interface: NHWC pixel streams, elements packed least\n"
+         "// significant first (sq_hls/packing.h).\n#pragma once\n\n#include <ap_int.h>\n#include <hls_stream.h>\n\n"
+      << "constexpr unsigned SQ_IN_C = " << in_shape[0] << ", SQ_IN_H = " << in_shape[1] << ", SQ_IN_W = " << in_shape[2]
+      << ";\nconstexpr unsigned SQ_IN_BITS = " << input_.type.bits << ", SQ_IN_ELEMS = " << input_.elems
+      << ", SQ_IN_WIDTH = " << input_.width() << ";\nconstexpr bool SQ_IN_SIGNED = " << (input_.type.is_signed ? "true" : "false")
+      << ";\nconstexpr unsigned SQ_OUT_C = " << out_shape[0] << ", SQ_OUT_H = " << out_shape[1] << ", SQ_OUT_W = " << out_shape[2]
+      << ";\nconstexpr unsigned SQ_OUT_BITS = " << output_.type.bits << ", SQ_OUT_ELEMS = " << output_.elems
+      << ", SQ_OUT_WIDTH = " << output_.width() << ";\nconstexpr bool SQ_OUT_SIGNED = "
+      << (output_.type.is_signed ? "true" : "false") << ";\n\n"
+      << "void spacequant_top(hls::stream<ap_uint<SQ_IN_WIDTH>>& in, hls::stream<ap_uint<SQ_OUT_WIDTH>>& out);\n";
+    files["top.h"] = h.str();
+  }
+
+ private:
+  // A new stream carrying `value` (pixels x channels), `elems` elements a word.
+  Stream declare(const std::string& var, const std::string& value, int64_t elems, int64_t depth) {
+    const Value& v = g_.value(value);
+    Stream s{var, elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
+    decl_ << "  hls::stream<ap_uint<" << s.width() << ">> " << var << "(\"" << var << "\");\n"
+          << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n";
+    return s;
+  }
+
+  // The next unread output stream of `producer`, as `reader` needs it (`elems` a word).
+  Stream take(const std::string& producer, const std::string& reader, int64_t elems) {
+    auto& outs = outputs_.at(producer);
+    const int k = taken_[producer]++;
+    SQ_CHECK(k < static_cast<int>(outs.size()), "HLS: unit '" << producer << "' is read more often than it has streams");
+    Stream s = outs[k];
+    if (s.elems == elems) return s;
+    // A width converter between the producer's PE and the reader's SIMD.
+    const std::string var = s.var + "_to" + std::to_string(elems);
+    const std::string name = producer + "->" + reader + ".dwc";
+    Stream t = s;
+    t.var = var;
+    t.elems = elems;
+    decl_ << "  hls::stream<ap_uint<" << t.width() << ">> " << var << "(\"" << var << "\");\n";
+    body_ << "  sqhls::StreamingDataWidthConverter<" << s.width() << ", " << t.width() << ", "
+          << s.elements_per_frame * s.type.bits << "ull>(" << s.var << ", " << var << ", " << quoted(name) << ");\n";
+    converters_.push_back(name);
+    return t;
+  }
+
+  int64_t depth(const std::string& from, const std::string& to) const {
+    const auto it = depth_.find({from, to});
+    return it == depth_.end() ? 2 : it->second;
+  }
+
+  // The unit's output stream(s): the top's `out` for the graph's output.
+  void produce(const Unit& u, const std::string& id, int64_t elems, int copies) {
+    std::vector<Stream> outs;
+    const auto& readers = readers_[u.name];
+    for (int c = 0; c < copies; ++c) {
+      if (u.output == g_.output && copies == 1 && readers.empty()) {
+        const Value& v = g_.value(u.output);
+        output_ = {"out", elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
+        outs.push_back(output_);
+        continue;
+      }
+      SQ_CHECK(c < static_cast<int>(readers.size()), "HLS: unit '" << u.name << "' has no reader for stream " << c);
+      outs.push_back(declare("s_" + id + (copies > 1 ? "_" + std::to_string(c) : ""), u.output, elems,
+                             depth(u.name, readers[c])));
+    }
+    outputs_[u.name] = outs;
+  }
+
+  std::string element_args(const Elements& e) const {
+    return std::to_string(e.bits) + ", " + (e.is_signed ? "true" : "false");
+  }
+
+  void unit(const FoldedUnit& fu, const std::string& id, std::map<std::string, std::string>& files,
+            std::vector<std::string>& counters) {
+    const Unit& u = fu.unit;
+    const int64_t pe = fu.folding.pe, simd = fu.folding.simd;
+    const Elements out_type = elements_of(g_.value(u.output));
+    const int64_t pixels = u.ofm_h * u.ofm_w;
+    switch (u.kind) {
+      case UnitKind::MVAU:
+      case UnitKind::VVAU: {
+        const bool vvau = u.kind == UnitKind::VVAU;
+        const Node& conv = node_named(g_, u.name);
+        const Node& mt = *g_.consumers(conv.output).at(0);
+        const ConvSpec& c = conv.conv;
+        const bool bipolar = c.weight_type().bipolar;
+        const int wbits = bipolar ? 1 : c.weight_bits;
+        const int64_t window_elems = vvau ? pe : simd;  // the words the sliding window emits
+        Stream in = take(u.inputs[0], u.name, window_elems);
+        if (u.sliding_window()) {
+          const std::string var = "s_" + id + "_window";
+          decl_ << "  hls::stream<ap_uint<" << in.width() << ">> " << var << "(\"" << var << "\");\n";
+          body_ << "  sqhls::ConvolutionInputGenerator<" << u.kernel << ", " << u.stride << ", " << u.pad << ", " << u.ifm_h
+                << ", " << u.ifm_w << ", " << u.ofm_h << ", " << u.ofm_w << ", " << u.channels << ", " << window_elems << ", "
+                << in.type.bits << ", " << (vvau ? "true" : "false") << ">(" << in.var << ", " << var << ", "
+                << quoted(u.name + ".swg") << ");\n";
+          counters.push_back(u.name + ".swg");
+          in.var = var;
+        }
+        // Weight words: MVAU row oc, column (ky k + kx) C + ic; VVAU channel, kernel position.
+        const int64_t k2 = u.kernel * u.kernel;
+        const int64_t rows = vvau ? u.channels : u.mh(), cols = vvau ? k2 : u.mw();
+        const int64_t lanes = simd, nf = rows / pe, sf = cols / lanes;
+        std::vector<std::vector<uint64_t>> words;
+        words.reserve(pe * nf * sf);
+        for (int64_t p = 0; p < pe; ++p)
+          for (int64_t f = 0; f < nf; ++f)
+            for (int64_t s = 0; s < sf; ++s) {
+              std::vector<int64_t> w(lanes);
+              const int64_t row = f * pe + p;
+              for (int64_t l = 0; l < lanes; ++l) {
+                const int64_t col = s * lanes + l;
+                const int64_t index = vvau ? row * k2 + col : row * c.weights_per_channel() + (col % u.channels) * k2 + col / u.channels;
+                w[l] = c.codes.at(index);
+              }
+              words.push_back(pack_weights(w, wbits, bipolar));
+            }
+        const int64_t limbs = (lanes * wbits + 63) / 64;
+        const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
+        // A signed accumulator one bit wider than an unsigned accumulator type.
+        const IntType acc = g_.value(conv.output).type;
+        const int acc_bits = acc.bits + (acc.is_signed ? 0 : 1);
+        std::ostringstream comment;
+        comment << u.name << ": " << unit_kind_name(u.kind) << " PE " << pe << " SIMD " << simd << ", weights "
+                << c.weight_type().name() << ", accumulator " << acc.name() << ", output "
+                << g_.value(u.output).type.name() << " (" << levels << " thresholds per channel)";
+        files["params/" + id + ".h"] = params_header(id, comment.str(), &words, pe, nf * sf, limbs, mt.mt.thresholds);
+        includes_ << "#include \"params/" << id << ".h\"\n";
+        produce(u, id, pe, 1);
+        const Stream& out = outputs_[u.name][0];
+        if (vvau)
+          body_ << "  sqhls::VectorVectorActivate<" << u.channels << ", " << k2 << ", " << pe << ", " << simd;
+        else
+          body_ << "  sqhls::MatrixVectorActivate<" << u.mw() << ", " << u.mh() << ", " << simd << ", " << pe;
+        body_ << ", " << pixels << "ull, " << element_args(in.type) << ", " << wbits << ", " << (bipolar ? "true" : "false")
+              << ", " << acc_bits << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset << ">("
+              << in.var << ", " << out.var << ", " << id << "::weights, " << id << "::thresholds, " << id
+              << "::increasing, " << quoted(u.name) << ");\n";
+        return;
+      }
+      case UnitKind::Thresholding: {
+        const Node& mt = node_named(g_, u.name);
+        const Stream in = take(u.inputs[0], u.name, pe);
+        const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
+        files["params/" + id + ".h"] =
+            params_header(id, u.name + ": Thresholding PE " + std::to_string(pe), nullptr, pe, 0, 0, mt.mt.thresholds);
+        includes_ << "#include \"params/" << id << ".h\"\n";
+        produce(u, id, pe, 1);
+        body_ << "  sqhls::Thresholding<" << u.channels << ", " << pe << ", " << u.ifm_h * u.ifm_w << "ull, "
+              << element_args(in.type) << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset
+              << ">(" << in.var << ", " << outputs_[u.name][0].var << ", " << id << "::thresholds, " << id
+              << "::increasing, " << quoted(u.name) << ");\n";
+        return;
+      }
+      case UnitKind::AddStreams: {
+        const Stream a = take(u.inputs[0], u.name, pe);
+        const Stream b = take(u.inputs[1], u.name, pe);
+        produce(u, id, pe, 1);
+        body_ << "  sqhls::AddStreams<" << pe << ", " << element_args(a.type) << ", " << element_args(b.type) << ", "
+              << out_type.bits << ", " << a.words() << "ull>(" << a.var << ", " << b.var << ", "
+              << outputs_[u.name][0].var << ", " << quoted(u.name) << ");\n";
+        return;
+      }
+      case UnitKind::DuplicateStreams: {
+        const Stream in = take(u.inputs[0], u.name, pe);
+        produce(u, id, pe, 2);
+        body_ << "  sqhls::DuplicateStreams<" << in.width() << ", " << in.words() << "ull>(" << in.var << ", "
+              << outputs_[u.name][0].var << ", " << outputs_[u.name][1].var << ", " << quoted(u.name) << ");\n";
+        return;
+      }
+    }
+  }
+
+  const ExportGraph& g_;
+  const FoldingPlan& plan_;
+  std::map<std::pair<std::string, std::string>, int64_t> depth_;
+  std::map<std::string, std::vector<std::string>> readers_;  // unit -> its readers, in order
+  std::map<std::string, std::vector<Stream>> outputs_;
+  std::map<std::string, int> taken_;
+  Stream input_, output_;
+  std::vector<std::string> converters_;
+  std::ostringstream decl_, body_, includes_;
+};
+
+}  // namespace
+
+std::map<std::string, std::string> generate_hls(const ExportGraph& g, const FoldingPlan& plan,
+                                                const FifoSimulation& fifos) {
+  SQ_CHECK(g.streamlined, "HLS: the export graph is not streamlined");
+  std::map<std::string, std::string> files;
+  for (const auto& [path, text] : hls_library_files()) files[path] = text;
+  nlohmann::json design = {{"format", "spacequant.hls/1"},
+                           {"clock_mhz", plan.clock_mhz},
+                           {"target_fps", plan.target_fps},
+                           {"estimated_cycles_per_frame", plan.cycles_per_frame},
+                           {"bottleneck", plan.bottleneck}};
+  PipelineWriter(g, plan, fifos).write(files, design);
+  files["design.json"] = design.dump(2) + "\n";
+  return files;
+}
+
+}  // namespace sq

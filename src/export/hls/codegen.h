@@ -1,0 +1,35 @@
+// HLS C++ generation: the folded dataflow pipeline as finn-hlslib-style C++, one call
+// per unit in a DATAFLOW top function, streams between them:
+//   ConvolutionInputGenerator  before an MVAU / VVAU with a window (k > 1 or stride > 1)
+//   MatrixVectorActivate       MVAU at its PE / SIMD, thresholds fused
+//   VectorVectorActivate       VVAU (depthwise) at its PE / SIMD
+//   Thresholding, AddStreams, DuplicateStreams
+//   StreamingDataWidthConverter where a producer's PE differs from its reader's SIMD
+// Weights (packed per PE and SIMD) and thresholds (per PE, channel fold, level) go to
+// one params/<unit>.h per unit; stream depths are the FIFO simulation's. The library
+// (sq_hls/*.h), the g++ shim for ap_int / hls::stream (shim/), the C-simulation
+// driver and its CMakeLists.txt are written next to them, so the directory builds
+// on its own (export/hls/csim.h). No libtorch.
+#pragma once
+
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "export/graph.h"
+#include "export/hls/fifo_sim.h"
+#include "export/hls/folding.h"
+
+namespace sq {
+
+// The files of the static part (relative path -> content), embedded into the binary
+// from src/export/hls/lib at build time.
+const std::vector<std::pair<std::string, std::string>>& hls_library_files();
+
+// Every file of the HLS project (relative to DIR/hls), the static part included:
+// top.h, top.cpp, params/*.h and design.json (what csim checks the run against).
+std::map<std::string, std::string> generate_hls(const ExportGraph& streamlined, const FoldingPlan& plan,
+                                                const FifoSimulation& fifos);
+
+}  // namespace sq

@@ -1,0 +1,67 @@
+// Stream plumbing of the dataflow pipeline (finn-hlslib's streamtools): width
+// conversion between a producer's PE and a consumer's SIMD, duplication of a stream
+// read by two units (a residual block's input) and the integer add joining them.
+#pragma once
+
+#include <hls_stream.h>
+
+#include <numeric>
+
+#include "sq_hls/cycles.h"
+#include "sq_hls/packing.h"
+
+namespace sqhls {
+
+// IN_W-bit words to OUT_W-bit words, TOTAL_BITS per frame; both widths are whole
+// elements of the same datatype. Works through lcm(IN_W, OUT_W)-bit chunks.
+template <unsigned IN_W, unsigned OUT_W, uint64_t TOTAL_BITS>
+void StreamingDataWidthConverter(hls::stream<ap_uint<IN_W>>& in, hls::stream<ap_uint<OUT_W>>& out, const char* unit) {
+  constexpr unsigned CHUNK = std::lcm(IN_W, OUT_W);
+  static_assert(TOTAL_BITS % CHUNK == 0, "width converter: a frame is not a whole number of chunks");
+  constexpr unsigned READS = CHUNK / IN_W, WRITES = CHUNK / OUT_W;
+  constexpr unsigned STEPS = READS > WRITES ? READS : WRITES;
+  uint64_t cycles = 0;
+  for (uint64_t c = 0; c < TOTAL_BITS / CHUNK; ++c) {
+    ap_uint<CHUNK> buffer;
+    for (unsigned r = 0; r < READS; ++r) copy_bits(buffer, r * IN_W, in.read(), 0, IN_W);
+    for (unsigned w = 0; w < WRITES; ++w) {
+      ap_uint<OUT_W> word;
+      copy_bits(word, 0, buffer, w * OUT_W, OUT_W);
+      out.write(word);
+    }
+    cycles += STEPS;  // one word in or out per clock, reading and writing overlapped
+  }
+  record_cycles(unit, cycles);
+}
+
+template <unsigned W, uint64_t WORDS>
+void DuplicateStreams(hls::stream<ap_uint<W>>& in, hls::stream<ap_uint<W>>& out0, hls::stream<ap_uint<W>>& out1,
+                      const char* unit) {
+  for (uint64_t i = 0; i < WORDS; ++i) {
+#pragma HLS PIPELINE II=1
+    const ap_uint<W> v = in.read();
+    out0.write(v);
+    out1.write(v);
+  }
+  record_cycles(unit, WORDS);
+}
+
+// out = a + b element-wise, PE elements per word.
+template <unsigned PE, int A_BITS, bool A_SIGNED, int B_BITS, bool B_SIGNED, int OUT_BITS, uint64_t WORDS>
+void AddStreams(hls::stream<ap_uint<PE * A_BITS>>& a, hls::stream<ap_uint<PE * B_BITS>>& b,
+                hls::stream<ap_uint<PE * OUT_BITS>>& out, const char* unit) {
+  for (uint64_t i = 0; i < WORDS; ++i) {
+#pragma HLS PIPELINE II=1
+    const ap_uint<PE * A_BITS> x = a.read();
+    const ap_uint<PE * B_BITS> y = b.read();
+    ap_uint<PE * OUT_BITS> z;
+    for (unsigned p = 0; p < PE; ++p) {
+#pragma HLS UNROLL
+      set_element<OUT_BITS>(z, p, element<A_BITS, A_SIGNED>(x, p) + element<B_BITS, B_SIGNED>(y, p));
+    }
+    out.write(z);
+  }
+  record_cycles(unit, WORDS);
+}
+
+}  // namespace sqhls

@@ -1,0 +1,184 @@
+// C simulation of the generated HLS C++ (export/hls/codegen.h, csim.h): the project,
+// built with g++ and the ap_int / hls::stream shim, run on images, gives the integer
+// engine's output codes on every element, for the paper config and for binarized
+// layers, folded with PE / SIMD > 1 and width converters between units; each unit's
+// csim clocks match the folding's estimate; a corrupted threshold memory is caught;
+// and the CLI runs it on a dataset.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "export/from_model.h"
+#include "export/hls/codegen.h"
+#include "export/hls/csim.h"
+#include "export/hls/fifo_sim.h"
+#include "export/hls/folding.h"
+#include "export/int_format.h"
+#include "export/passes.h"
+#include "support/quant_models.h"
+#include "support/test_support.h"
+#include "train/checkpoint.h"
+#include "util/fs.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+using namespace sq::test;
+
+struct Project {
+  std::string dir;
+  sq::ExportGraph graph;
+  sq::FoldingPlan plan;
+  sq::FifoSimulation fifos;
+};
+
+void write_hls(const Project& p, const sq::ExportGraph& g) {
+  for (const auto& [path, text] : sq::generate_hls(g, p.plan, p.fifos)) {
+    const std::string file = p.dir + "/hls/" + path;
+    fs::create_directories(fs::path(file).parent_path());
+    sq::write_file_atomic(file, text);
+  }
+}
+
+// An export directory with int/ and hls/, folded for `fps` at 187.5 MHz.
+Project make_project(sq::MobileURSONet& m, const std::string& name, double fps) {
+  Project p;
+  p.dir = (fs::temp_directory_path() / name).string();
+  fs::remove_all(p.dir);
+  p.graph = sq::streamline(sq::build_export_graph(*m));
+  p.plan = sq::solve_folding(sq::dataflow_units(p.graph), fps, 187.5, sq::board_by_name("zcu104"));
+  p.fifos = sq::simulate_fifos(p.plan);
+  fs::create_directories(p.dir + "/int");
+  sq::write_int_graph(p.graph, p.dir + "/int");
+  write_hls(p, p.graph);
+  return p;
+}
+
+std::vector<std::vector<float>> images_of(const sq::ModelConfig& c, int n, uint64_t seed) {
+  const torch::Tensor x = pixels(n, c, seed).contiguous();
+  std::vector<std::vector<float>> out(n);
+  for (int i = 0; i < n; ++i) out[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
+  return out;
+}
+
+// Bit-exact on every code; clocks as the folding estimated them.
+sq::CsimReport expect_csim_matches_engine(const Project& p, const std::vector<std::vector<float>>& images) {
+  const sq::CsimReport r = sq::run_csim({p.dir}, images);
+  const auto& out = p.graph.value(p.graph.output).shape;
+  EXPECT_TRUE(r.bit_exact()) << sq::csim_report_text(r);
+  EXPECT_EQ(r.codes, static_cast<int64_t>(images.size()) * out[0] * out[1] * out[2]);
+  // The matrix, vector, threshold, add and duplicate loops run exactly the estimated
+  // clocks. With a sliding window in front, the unit takes at least its own loop's
+  // clocks and at most FINN's generator formula (which reads k full rows before the
+  // first window; ours skips the padding rows and overlaps that fill).
+  size_t checked = 0;
+  for (const sq::FoldedUnit& fu : p.plan.units) {
+    const auto it = std::find_if(r.units.begin(), r.units.end(), [&](const auto& u) { return u.name == fu.unit.name; });
+    if (it == r.units.end()) {
+      ADD_FAILURE() << "csim reports no cycles of " << fu.unit.name;
+      continue;
+    }
+    const sq::Unit& u = fu.unit;
+    const int64_t pe = fu.folding.pe, simd = fu.folding.simd, pixels = u.ofm_h * u.ofm_w;
+    if (u.sliding_window()) {
+      const int64_t own = u.kind == sq::UnitKind::MVAU ? u.mh() / pe * (u.mw() / simd) * pixels
+                                                       : u.channels * u.kernel * u.kernel / (pe * simd) * pixels;
+      EXPECT_GE(it->simulated, own) << u.name;
+      EXPECT_LE(it->simulated, fu.cycles) << u.name;
+    } else {
+      EXPECT_EQ(it->simulated, fu.cycles) << u.name;
+    }
+    ++checked;
+  }
+  EXPECT_EQ(checked, p.plan.units.size());
+  EXPECT_LE(r.simulated_cycles, p.plan.cycles_per_frame) << sq::csim_report_text(r);
+  EXPECT_GE(r.simulated_cycles, 0.9 * p.plan.cycles_per_frame) << sq::csim_report_text(r);
+  return r;
+}
+
+bool folds_wide(const sq::FoldingPlan& p) {
+  for (const auto& fu : p.units)
+    if (fu.folding.pe > 1 && fu.folding.simd > 1) return true;
+  return false;
+}
+
+TEST(HlsCsim, PaperPipelineIsBitExactAndACorruptedThresholdIsCaught) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const Project p = make_project(m, "sq_csim_paper", 3000);
+  ASSERT_TRUE(folds_wide(p.plan)) << sq::folding_report(p.plan);
+  const auto design = nlohmann::json::parse(std::ifstream(p.dir + "/hls/design.json"));
+  EXPECT_GT(design["converters"].size(), 0u);  // some producer's PE differs from its reader's SIMD
+  const auto images = images_of(c, 2, 21);
+  const sq::CsimReport r = expect_csim_matches_engine(p, images);
+  EXPECT_TRUE(r.rebuilt);
+
+  // Channel 0 of the last unit with every threshold firing: csim must now differ there.
+  sq::ExportGraph broken = p.graph;
+  for (auto& n : broken.nodes)
+    if (n.op == sq::OpType::MultiThreshold && n.output == broken.output)
+      for (auto& t : n.mt.thresholds.thresholds[0]) t = n.mt.thresholds.increasing[0] ? -(int64_t(1) << 40) : int64_t(1) << 40;
+  write_hls(p, broken);
+  const sq::CsimReport bad = sq::run_csim({p.dir}, images);
+  EXPECT_TRUE(bad.rebuilt);
+  EXPECT_FALSE(bad.bit_exact());
+  EXPECT_GT(bad.mismatches, 0);
+  ASSERT_FALSE(bad.first_mismatches.empty());
+  EXPECT_NE(bad.first_mismatches[0].find("channel 0 "), std::string::npos) << bad.first_mismatches[0];
+}
+
+TEST(HlsCsim, BinarizedLayersAreBitExact) {
+  const auto c = small_config();
+  auto m = binarized_model(c, 4);
+  const Project p = make_project(m, "sq_csim_binarized", 1500);
+  bool bipolar = false;
+  for (const auto& n : p.graph.nodes) bipolar |= n.op == sq::OpType::Conv && n.conv.weight_type().bipolar;
+  ASSERT_TRUE(bipolar);
+  expect_csim_matches_engine(p, images_of(c, 2, 5));
+}
+
+TEST(HlsCsim, CliExportsAndSimulatesDatasetImages) {
+  const auto c = small_config();
+  const std::string root = (fs::temp_directory_path() / "sq_csim_cli").string();
+  fs::remove_all(root);
+  fs::create_directories(root);
+  const std::string ckpt = root + "/paper.pt";
+  {
+    auto m = trained_like("paper", c);
+    sq::CheckpointMeta meta;
+    meta.model = c;
+    sq::save_checkpoint(ckpt, m, meta);
+  }
+  auto r = run_cli("synth --out " + root + "/data --count 6 --size 96x80 --seed 2");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  // Without hls/ the error names what to export.
+  r = run_cli("export --checkpoint " + ckpt + " --out " + root + "/int-only --format int");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  r = run_cli("csim --export " + root + "/int-only --data " + root + "/data");
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find("--format hls"), std::string::npos) << r.output;
+
+  r = run_cli("export --checkpoint " + ckpt + " --out " + root + "/export --format hls --target-fps 2000");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  for (const char* f : {"int/graph.json", "hls/top.cpp", "hls/top.h", "hls/CMakeLists.txt", "hls/csim_main.cpp",
+                        "hls/sq_hls/mvau.h", "hls/shim/ap_int.h", "hls/design.json", "hls/folding.json"})
+    EXPECT_TRUE(fs::exists(root + "/export/" + f)) << f;
+  r = run_cli("csim --export " + root + "/export --data " + root + "/data --split train --count 3 --json " + root + "/csim.json");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_NE(r.output.find("BIT-EXACT"), std::string::npos) << r.output;
+  const auto rep = nlohmann::json::parse(std::ifstream(root + "/csim.json"));
+  EXPECT_TRUE(rep["bit_exact"].get<bool>());
+  EXPECT_EQ(rep["images"], 3);
+  EXPECT_GT(rep["simulated_cycles_per_frame"].get<int64_t>(), 0);
+  // A second run finds the executable up to date.
+  r = run_cli("csim --export " + root + "/export --data " + root + "/data --count 2");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_NE(r.output.find("up to date"), std::string::npos) << r.output;
+}
+
+}  // namespace
