@@ -17,5 +17,6 @@ int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
 int export_model(int argc, char** argv);
 int csim(int argc, char** argv);
+int study(int argc, char** argv);
 
 }  // namespace sq::cli

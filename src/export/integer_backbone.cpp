@@ -33,9 +33,12 @@ QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
   return {y.to(torch::kFloat64), out.scale};
 }
 
+torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& device) {
+  return (q.codes.to(torch::kFloat) * static_cast<float>(q.scale)).to(device);
+}
+
 torch::Tensor IntegerBackbone::features(const torch::Tensor& images) const {
-  const QuantTensor q = codes(images);
-  return (q.codes.to(torch::kFloat) * static_cast<float>(q.scale)).to(images.device());
+  return features_from_codes(codes(images), images.device());
 }
 
 }  // namespace sq

@@ -12,6 +12,10 @@
 
 namespace sq {
 
+// Output codes and their scale as the fake-quant backbone's output: float32 codes
+// times the float32 scale, on `device`.
+torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& device);
+
 class IntegerBackbone {
  public:
   explicit IntegerBackbone(MobileURSONetImpl& model);  // export graph + streamline

@@ -112,7 +112,9 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
 
   const Value& out = engine.output();
   const size_t out_size = static_cast<size_t>(out.shape[0] * out.shape[1] * out.shape[2]);
-  const std::vector<int32_t> simulated = read_codes(out_path, out_size * images.size());
+  r.output_codes = read_codes(out_path, out_size * images.size());
+  r.output_shape = out.shape;
+  const std::vector<int32_t>& simulated = r.output_codes;
   r.images = static_cast<int>(images.size());
   for (size_t i = 0; i < images.size(); ++i) {
     const std::vector<int32_t> expected = engine.run(images[i].data());

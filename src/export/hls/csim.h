@@ -7,6 +7,7 @@
 // the folding's estimate.
 #pragma once
 
+#include <cstdint>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
@@ -35,6 +36,8 @@ struct CsimReport {
   std::vector<CsimUnitCycles> units;          // the folded units, then the width converters
   int64_t estimated_cycles = 0, simulated_cycles = 0;  // per frame: the slowest unit
   std::string estimated_bottleneck, simulated_bottleneck;
+  std::vector<int32_t> output_codes;  // csim's, [images][C][h][w]
+  std::vector<int64_t> output_shape;  // [C, h, w]
   bool bit_exact() const { return images > 0 && mismatches == 0; }
 };
 

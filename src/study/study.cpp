@@ -1,0 +1,315 @@
+#include "study/study.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "export/exporter.h"
+#include "export/hls/csim.h"
+#include "export/integer_backbone.h"
+#include "models/layer_table.h"
+#include "quant/bitwidth_config.h"
+#include "sensitivity/allocate.h"
+#include "sensitivity/plot.h"
+#include "sensitivity/sweep.h"
+#include "study/report.h"
+#include "train/checkpoint.h"
+#include "train/trainer.h"
+#include "util/error.h"
+#include "util/fs.h"
+
+namespace sq {
+
+namespace fs = std::filesystem;
+
+StudyConfig StudyConfig::for_scale(const std::string& scale) {
+  StudyConfig c;
+  c.scale = scale;
+  if (scale == "quick") {
+    c.model.image_h = c.model.image_w = 96;
+  } else if (scale == "full") {
+    c.model.image_h = c.model.image_w = 240;
+    c.batch = 32;
+    c.float_epochs = 30;
+    c.qat_epochs = 20;
+    c.sweep_epochs = 5;
+    c.sweep_layers = "";
+  } else {
+    SQ_FAIL("--scale '" << scale << "': allowed: quick, full");
+  }
+  return c;
+}
+
+nlohmann::json study_config_to_json(const StudyConfig& c) {
+  return {{"data", c.data},
+          {"scale", c.scale},
+          {"model", model_config_to_json(c.model)},
+          {"batch", c.batch},
+          {"float_epochs", c.float_epochs},
+          {"float_lr", c.float_lr},
+          {"qat_epochs", c.qat_epochs},
+          {"qat_lr", c.qat_lr},
+          {"sweep_epochs", c.sweep_epochs},
+          {"sweep_layers", c.sweep_layers},
+          {"candidates", c.candidates},
+          {"target_fps", c.target_fps},
+          {"clock_mhz", c.clock_mhz},
+          {"board", c.board},
+          {"seed", c.seed}};
+}
+
+StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& where) {
+  StudyConfig c;
+  try {
+    c.data = j.at("data");
+    c.scale = j.at("scale");
+    c.model = model_config_from_json(j.at("model"), where);
+    c.batch = j.at("batch");
+    c.float_epochs = j.at("float_epochs");
+    c.float_lr = j.at("float_lr");
+    c.qat_epochs = j.at("qat_epochs");
+    c.qat_lr = j.at("qat_lr");
+    c.sweep_epochs = j.at("sweep_epochs");
+    c.sweep_layers = j.at("sweep_layers");
+    c.candidates = j.at("candidates").get<std::vector<int>>();
+    c.target_fps = j.at("target_fps");
+    c.clock_mhz = j.at("clock_mhz");
+    c.board = j.at("board");
+    c.seed = j.at("seed");
+  } catch (const nlohmann::json::exception& e) {
+    SQ_FAIL("'" << where << "': " << e.what());
+  }
+  return c;
+}
+
+const std::vector<std::string>& study_stages() {
+  static const std::vector<std::string> stages{"float", "int8",  "sensitivity", "allocate", "paper",
+                                               "allocated", "eval", "export", "csim"};
+  return stages;
+}
+
+namespace {
+
+// The study's paths, one place.
+struct StudyPaths {
+  std::string dir;
+  std::string at(const std::string& rel) const { return join_path(dir, rel); }
+  std::string best(const std::string& run) const { return at(run + "/best.pt"); }
+};
+
+TrainConfig train_config(const StudyConfig& c, const StudyPaths& p, const std::string& run) {
+  TrainConfig t;
+  t.data = c.data;
+  t.out = p.at(run);
+  t.model = c.model;
+  t.batch = c.batch;
+  t.seed = c.seed;
+  t.threads = c.threads;
+  t.workers = c.workers;
+  t.device = c.device;
+  if (run == "float") {
+    t.epochs = c.float_epochs;
+    t.lr = c.float_lr;
+  } else {
+    t.init = p.best("float");
+    t.bits = run == "allocated" ? p.at("allocated.json") : run;
+    t.epochs = c.qat_epochs;
+    t.lr = c.qat_lr;
+    t.milestones = {0.7};
+  }
+  // A run a kill interrupted continues from its last epoch; one that never finished an
+  // epoch starts over.
+  t.resume = file_exists(join_path(t.out, "last.pt"));
+  t.force = !t.resume;
+  return t;
+}
+
+void train_stage(const StudyConfig& c, const StudyPaths& p, const std::string& run) {
+  const TrainResult r = train(train_config(c, p, run));
+  std::printf("study %s: best epoch %d, val ESA %.4f\n", run.c_str(), r.best_epoch, r.best.esa_score);
+}
+
+void sensitivity_stage(const StudyConfig& c, const StudyPaths& p) {
+  SweepConfig s;
+  s.out = p.at("sensitivity");
+  s.init = p.best("float");
+  s.base = "int8";
+  s.layers = c.sweep_layers.empty() ? std::vector<int>{} : parse_layer_list(c.sweep_layers, 52);
+  s.train = train_config(c, p, "int8");
+  s.train.epochs = c.sweep_epochs;
+  s.train.milestones = {};
+  s.train.resume = false;
+  s.train.force = false;
+  const SweepSummary r = run_sweep(s);
+  write_sweep_csv(join_path(s.out, "results.csv"), r.rows);
+  plot_sweep(s.out, r.rows);
+  write_sweep_report(join_path(s.out, "report.md"), r.rows);
+  std::printf("study sensitivity: %d runs now, %d recorded before\n", r.ran, r.skipped);
+}
+
+// Weight bits from the sweep within the paper config's weight memory; layers the sweep
+// did not measure keep the paper's bits.
+void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
+  ModelConfig mc = c.model;
+  const LayerTable table = LayerTable::build(mc);
+  const BitWidthConfig paper = BitWidthConfig::preset("paper", table);
+  const auto costs = layer_costs(read_sweep_results(p.at("sensitivity")), table);
+  std::vector<int> fixed(costs.size(), 0);
+  for (int i : unmeasured_layers(costs)) fixed[i] = paper.layer(i).weight_bits;
+  const Allocation a = allocate_budget(costs, table, weight_kbits(paper, table), c.candidates, paper.shared_act_bits(), fixed);
+  write_json_atomic(p.at("allocated.json"), a.config.to_json());
+  std::printf("study allocate: %.1f kbits of weights (paper %.1f), predicted ESA loss %.4f\n", a.weight_kbits,
+              weight_kbits(paper, table), a.predicted_loss);
+}
+
+nlohmann::json metrics_row(const std::string& name, const std::string& checkpoint, const std::string& engine,
+                           const PoseMetrics& m) {
+  nlohmann::json j = metrics_to_json(m);
+  j["name"] = name;
+  j["checkpoint"] = checkpoint;
+  j["engine"] = engine;
+  return j;
+}
+
+// Validation metrics of a checkpoint; `backbone` replaces its backbone (integer engine, csim).
+PoseMetrics evaluate_checkpoint(const StudyConfig& c, const std::string& ckpt, const BackboneFn& backbone = {}) {
+  LoadedCheckpoint loaded = load_checkpoint(ckpt);
+  const Dataset ds = open_dataset(c.data);
+  LoaderOptions lo;
+  lo.batch_size = c.batch;
+  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
+  lo.workers = c.workers;
+  DataLoader loader(samples_for_split(ds, ckpt, "val"), ds.camera, lo);
+  const torch::Device device = parse_device(c.device);
+  loaded.model->to(device);
+  return evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, nullptr, backbone);
+}
+
+void eval_stage(const StudyConfig& c, const StudyPaths& p) {
+  nlohmann::json rows = nlohmann::json::array();
+  const std::vector<std::pair<std::string, std::string>> runs{
+      {"Float32", "float"}, {"Int8 QAT", "int8"}, {"paper mixed QAT", "paper"}, {"allocated mixed QAT", "allocated"}};
+  for (const auto& [name, run] : runs)
+    rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
+  LoadedCheckpoint loaded = load_checkpoint(p.best("allocated"));
+  auto integer = std::make_shared<IntegerBackbone>(*loaded.model);
+  rows.push_back(metrics_row("allocated, integer engine", p.best("allocated"), "int",
+                             evaluate_checkpoint(c, p.best("allocated"),
+                                                 [integer](const torch::Tensor& x) { return integer->features(x); })));
+  write_json_atomic(p.at("eval.json"), {{"split", "val"}, {"rows", rows}});
+}
+
+void export_stage(const StudyConfig& c, const StudyPaths& p) {
+  ExportOptions o;
+  o.checkpoint = p.best("allocated");
+  o.out = p.at("export");
+  o.formats = {ExportFormat::Qonnx, ExportFormat::Int, ExportFormat::Hls};
+  o.force = true;
+  o.target_fps = c.target_fps;
+  o.clock_mhz = c.clock_mhz;
+  o.board = c.board;
+  const ExportResult r = export_checkpoint(o);
+  std::printf("study export: %.1f FPS estimated (%s)\n", r.folding->fps, r.folding->meets_target ? "target met" : "target not met");
+}
+
+// The HLS C++ on every validation image: its output codes, through the float heads,
+// give the csim row; every code is also compared with the integer engine.
+void csim_stage(const StudyConfig& c, const StudyPaths& p) {
+  CsimOptions o;
+  o.export_dir = p.at("export");
+  CsimReport total;
+  const double scale = read_json_file(p.at("export/export.json")).at("output").at("scale");
+  auto backbone = [&](const torch::Tensor& images) {
+    const torch::Tensor x = images.to(torch::kCPU, torch::kFloat32).contiguous();
+    std::vector<std::vector<float>> batch(x.size(0));
+    for (int64_t i = 0; i < x.size(0); ++i) batch[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
+    const CsimReport r = run_csim(o, batch);
+    total.images += r.images;
+    total.codes += r.codes;
+    total.mismatches += r.mismatches;
+    for (const auto& m : r.first_mismatches)
+      if (total.first_mismatches.size() < 5) total.first_mismatches.push_back(m);
+    total.units = r.units;
+    total.estimated_cycles = r.estimated_cycles;
+    total.simulated_cycles = r.simulated_cycles;
+    total.estimated_bottleneck = r.estimated_bottleneck;
+    total.simulated_bottleneck = r.simulated_bottleneck;
+    total.executable = r.executable;
+    total.build_seconds += r.build_seconds;
+    total.run_seconds += r.run_seconds;
+    std::vector<int64_t> shape{x.size(0)};
+    for (int64_t d : r.output_shape) shape.push_back(d);
+    const torch::Tensor codes = torch::from_blob(const_cast<int32_t*>(r.output_codes.data()), shape, torch::kInt32);
+    return features_from_codes({codes.to(torch::kFloat64), scale}, images.device());
+  };
+  const PoseMetrics m = evaluate_checkpoint(c, p.best("allocated"), backbone);
+  nlohmann::json j = csim_report_json(total);
+  j["metrics"] = metrics_row("allocated, csim (HLS C++)", p.best("allocated"), "csim", m);
+  write_json_atomic(p.at("csim.json"), j);
+  std::printf("study csim: %d images, %lld codes, %lld differ from the integer engine\n", total.images,
+              static_cast<long long>(total.codes), static_cast<long long>(total.mismatches));
+}
+
+void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
+  if (stage == "float" || stage == "int8" || stage == "paper" || stage == "allocated") return train_stage(c, p, stage);
+  if (stage == "sensitivity") return sensitivity_stage(c, p);
+  if (stage == "allocate") return allocate_stage(c, p);
+  if (stage == "eval") return eval_stage(c, p);
+  if (stage == "export") return export_stage(c, p);
+  if (stage == "csim") return csim_stage(c, p);
+  SQ_FAIL("study: unknown stage '" << stage << "'");
+}
+
+}  // namespace
+
+StudyResult run_study(const StudyConfig& requested) {
+  SQ_CHECK(!requested.out.empty(), "study: --out is required");
+  const StudyPaths p{requested.out};
+  const std::string state_path = p.at("study.json");
+  nlohmann::json state;
+  StudyConfig c = requested;
+  if (requested.resume) {
+    SQ_CHECK(file_exists(state_path), "--resume: '" << state_path << "' does not exist (nothing to resume)");
+    state = read_json_file(state_path);
+    // The study's own config wins; only how it runs comes from the flags.
+    c = study_config_from_json(state.at("config"), state_path);
+    c.out = requested.out;
+    c.threads = requested.threads;
+    c.workers = requested.workers;
+    c.device = requested.device;
+    c.resume = true;
+  } else {
+    SQ_CHECK(!requested.data.empty(), "study: --data is required");
+    prepare_output_dir(c.out, c.force, "study directory");
+    // --force starts over: no stage may pick up a previous study's runs.
+    for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "export", "allocated.json", "eval.json",
+                            "csim.json", "report.md"})
+      fs::remove_all(p.at(old));
+    state = {{"format", "spacequant.study/1"}, {"config", study_config_to_json(c)}, {"stages", nlohmann::json::object()}};
+    write_json_atomic(state_path, state);
+  }
+  StudyResult result;
+  for (const std::string& stage : study_stages()) {
+    if (state["stages"].contains(stage)) {
+      std::printf("study %s: done before (%.0f s), skipped\n", stage.c_str(), state["stages"][stage]["seconds"].get<double>());
+      result.skipped.push_back(stage);
+      continue;
+    }
+    std::printf("== study stage %s\n", stage.c_str());
+    std::fflush(stdout);
+    const auto t0 = std::chrono::steady_clock::now();
+    run_stage(stage, c, p);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    state["stages"][stage] = {{"seconds", seconds}};
+    write_json_atomic(state_path, state);  // the stage counts as done only now
+    result.ran.push_back(stage);
+  }
+  result.report = p.at("report.md");
+  write_file_atomic(result.report, study_report(p.dir, state));
+  return result;
+}
+
+}  // namespace sq

@@ -1,0 +1,72 @@
+#include <cstdio>
+
+#include "cli_common.h"
+#include "commands.h"
+#include "data/preprocess.h"
+#include "study/study.h"
+
+namespace sq::cli {
+
+int study(int argc, char** argv) {
+  cxxopts::Options o("spacequant study",
+                     "The paper's pipeline on a dataset: Float32, Int8 QAT, sensitivity sweep, allocation, mixed QAT, "
+                     "evaluation, export, csim; then DIR/report.md. Every knob overrides the scale's value.");
+  o.add_options()
+    ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
+    ("out", "study directory", cxxopts::value<std::string>())
+    ("scale", "quick or full (the paper's protocol)", cxxopts::value<std::string>()->default_value("quick"))
+    ("resume", "continue a study: finished stages are skipped")
+    ("force", "start over in a non-empty --out")
+    ("image-size", "network input HxW", cxxopts::value<std::string>())
+    ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>())
+    ("ori-bins", "orientation bins per axis", cxxopts::value<int>())
+    ("batch", "batch size", cxxopts::value<int>())
+    ("float-epochs", "Float32 training epochs", cxxopts::value<int>())
+    ("float-lr", "Float32 learning rate", cxxopts::value<double>())
+    ("qat-epochs", "epochs of each QAT run", cxxopts::value<int>())
+    ("qat-lr", "QAT learning rate", cxxopts::value<double>())
+    ("sweep-epochs", "epochs of each sensitivity run", cxxopts::value<int>())
+    ("sweep-layers", "layers of the sweep (\"0-51\", \"0,6,12\")", cxxopts::value<std::string>())
+    ("target-fps", "frame rate of the folding", cxxopts::value<double>())
+    ("clock-mhz", "accelerator clock", cxxopts::value<double>())
+    ("board", "zcu104 or ultra96", cxxopts::value<std::string>())
+    ("seed", "split, shuffling, augmentation, init", cxxopts::value<uint64_t>())
+    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
+    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  require(r, "out");
+  StudyConfig c = StudyConfig::for_scale(r["scale"].as<std::string>());
+  if (r.count("data")) c.data = r["data"].as<std::string>();
+  c.out = r["out"].as<std::string>();
+  c.resume = r.count("resume") > 0;
+  c.force = r.count("force") > 0;
+  if (r.count("image-size")) {
+    const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
+    c.model.image_h = s.h;
+    c.model.image_w = s.w;
+  }
+  if (r.count("width-mult")) c.model.width_mult = r["width-mult"].as<double>();
+  if (r.count("ori-bins")) c.model.ori_bins = r["ori-bins"].as<int>();
+  if (r.count("batch")) c.batch = r["batch"].as<int>();
+  if (r.count("float-epochs")) c.float_epochs = r["float-epochs"].as<int>();
+  if (r.count("float-lr")) c.float_lr = r["float-lr"].as<double>();
+  if (r.count("qat-epochs")) c.qat_epochs = r["qat-epochs"].as<int>();
+  if (r.count("qat-lr")) c.qat_lr = r["qat-lr"].as<double>();
+  if (r.count("sweep-epochs")) c.sweep_epochs = r["sweep-epochs"].as<int>();
+  if (r.count("sweep-layers")) c.sweep_layers = r["sweep-layers"].as<std::string>();
+  if (r.count("target-fps")) c.target_fps = r["target-fps"].as<double>();
+  if (r.count("clock-mhz")) c.clock_mhz = r["clock-mhz"].as<double>();
+  if (r.count("board")) c.board = r["board"].as<std::string>();
+  if (r.count("seed")) c.seed = r["seed"].as<uint64_t>();
+  c.threads = r["threads"].as<int>();
+  c.workers = r["workers"].as<int>();
+  c.device = r["device"].as<std::string>();
+  const StudyResult res = run_study(c);
+  std::printf("study: %zu stages ran, %zu were done before; report: %s\n", res.ran.size(), res.skipped.size(),
+              res.report.c_str());
+  return 0;
+}
+
+}  // namespace sq::cli
