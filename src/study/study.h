@@ -44,7 +44,7 @@ struct StudyConfig {
   std::string device = "cpu";
   bool resume = false, force = false;
 
-  // "quick": 96x96, 8 + 3 epochs, 10 sweep layers of 1 epoch (about 20 minutes on 2
+  // "quick": 96x96, 8 + 3 epochs, 10 sweep layers of 1 epoch (about 26 minutes on 2
   // cores for 2,000 images); "full": the paper's protocol (240x240, 20-epoch QAT, all
   // 52 layers). Errors name the value and what is allowed.
   static StudyConfig for_scale(const std::string& scale);
