@@ -20,6 +20,27 @@ find_package(cxxopts REQUIRED)
 find_package(Threads REQUIRED)
 find_package(ONNX REQUIRED)  # libonnx-dev: the protobuf classes of the QONNX writer
 
+# A caching allocator for every binary: glibc's malloc hands each large tensor back to
+# the OS and the next one page-faults in, which costs libtorch's element-wise ops up to
+# 30x here. tcmalloc (libgoogle-perftools-dev) keeps freed pages.
+set(SPACEQUANT_ALLOCATOR tcmalloc CACHE STRING "malloc linked into the binaries: tcmalloc or system")
+set_property(CACHE SPACEQUANT_ALLOCATOR PROPERTY STRINGS tcmalloc system)
+set(ALLOCATOR_LIBS "")
+set(SPACEQUANT_ALLOCATOR_ACTIVE "glibc malloc")  # what spacequant --version must report
+if(SPACEQUANT_ALLOCATOR STREQUAL "tcmalloc")
+  find_library(TCMALLOC_LIBRARY NAMES tcmalloc_minimal tcmalloc)
+  if(TCMALLOC_LIBRARY)
+    # --no-as-needed: nothing calls tcmalloc by name; it must still be loaded, before libc.
+    set(ALLOCATOR_LIBS -Wl,--no-as-needed ${TCMALLOC_LIBRARY})
+    set(SPACEQUANT_ALLOCATOR_ACTIVE tcmalloc)
+    message(STATUS "spacequant: allocator tcmalloc (${TCMALLOC_LIBRARY})")
+  else()
+    message(WARNING "spacequant: tcmalloc not found (install libgoogle-perftools-dev); using glibc malloc")
+  endif()
+elseif(NOT SPACEQUANT_ALLOCATOR STREQUAL "system")
+  message(FATAL_ERROR "SPACEQUANT_ALLOCATOR='${SPACEQUANT_ALLOCATOR}': allowed: tcmalloc, system")
+endif()
+
 # One library holds all the work; the CLI and the tests only link it.
 file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp ${PROJECT_SOURCE_DIR}/src/*/*/*.cpp)
 # The HLS library, g++ shim and C-simulation driver that export --format hls writes
@@ -32,10 +53,18 @@ add_custom_command(OUTPUT ${HLS_LIBRARY_CPP}
                    DEPENDS ${HLS_LIBRARY_FILES} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
                    COMMENT "Embedding the HLS library")
 set_source_files_properties(${HLS_LIBRARY_CPP} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+# Kernels whose vectorization depends on floating-point flags (target_clones gives them
+# an AVX2 version; a per-function optimize attribute would stop inlining instead):
+# the fake quantizers' selects vectorize only without trapping math, and the fast
+# integer engine's requantizer must not be contracted into FMAs.
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/fake_quant.cpp PROPERTIES
+                            COMPILE_OPTIONS -fno-trapping-math SKIP_PRECOMPILE_HEADERS ON)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/export/fast_int_engine.cpp PROPERTIES
+                            COMPILE_OPTIONS -ffp-contract=off SKIP_PRECOMPILE_HEADERS ON)
 add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(spacequant PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
-                      nlohmann_json::nlohmann_json Threads::Threads onnx_proto)
+target_link_libraries(spacequant PUBLIC ${ALLOCATOR_LIBS} ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
+                      nlohmann_json::nlohmann_json Threads::Threads onnx_proto ${CMAKE_DL_LIBS})
 target_include_directories(spacequant PUBLIC ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_options(spacequant PUBLIC -Wall -Wno-unused-parameter)
 # libtorch headers dominate compile time: precompile them once.

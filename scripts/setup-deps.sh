@@ -6,6 +6,8 @@ PACKAGES=(
   build-essential cmake ccache pkg-config
   libtorch-dev libopencv-dev libeigen3-dev libcxxopts-dev libgtest-dev nlohmann-json3-dev
   libonnx-dev libprotobuf-dev protobuf-compiler
+  libgoogle-perftools-dev   # tcmalloc: the caching allocator linked into every binary
+  libopenblas0-openmp       # BLAS behind libtorch's Linear layers (the heads); else the reference BLAS
   python3-torch python3-torchvision python3-numpy python3-onnx   # test-time cross-checks only
 )
 missing=()

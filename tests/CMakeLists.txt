@@ -17,7 +17,8 @@ foreach(folder ${TEST_FOLDERS})
       target_compile_definitions(test_${name} PRIVATE
         SPACEQUANT_CLI_PATH="$<TARGET_FILE:spacequant_cli>"
         SPACEQUANT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-        SPACEQUANT_PYTHON="/usr/bin/python3")
+        SPACEQUANT_PYTHON="/usr/bin/python3"
+        SPACEQUANT_ALLOCATOR_NAME="${SPACEQUANT_ALLOCATOR_ACTIVE}")
       gtest_discover_tests(test_${name} DISCOVERY_MODE PRE_TEST
                            PROPERTIES LABELS ${name} TIMEOUT 900)
     endif()

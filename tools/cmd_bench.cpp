@@ -14,6 +14,8 @@ int bench(int argc, char** argv) {
     ("what", "train-step, infer or loader", cxxopts::value<std::string>())
     ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
     ("engine", "infer: torch or int (integer engine, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
+    ("int-path", "infer --engine int: fast (libtorch convolutions over codes) or reference (plain loops)",
+     cxxopts::value<std::string>()->default_value("fast"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("8"))
     ("image-size", "HxW", cxxopts::value<std::string>()->default_value("240x240"))
     ("ori-bins", "orientation bins per axis", cxxopts::value<int>()->default_value("16"))
@@ -31,6 +33,7 @@ int bench(int argc, char** argv) {
   c.what = r["what"].as<std::string>();
   c.bits = r["bits"].as<std::string>();
   c.engine = r["engine"].as<std::string>();
+  c.int_path = r["int-path"].as<std::string>();
   c.batch = r["batch"].as<int>();
   const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
   c.image_h = s.h;

@@ -7,6 +7,7 @@
 #include "data/preprocess.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
+#include "util/allocator.h"
 #include "util/error.h"
 
 namespace sq::cli {
@@ -45,6 +46,7 @@ int info(int argc, char** argv) {
   } else {
     std::cout << "Mobile-URSONet backbone, width " << config.width_mult << ", input "
               << config.image_h << "x" << config.image_w << ", bits " << bits << "\n"
+              << "allocator: " << active_allocator() << "\n"
               << table.to_text(layer_bits);
   }
   return 0;

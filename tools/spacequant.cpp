@@ -5,7 +5,10 @@
 #include <exception>
 #include <string>
 
+#include <torch/version.h>
+
 #include "commands.h"
+#include "util/allocator.h"
 #include "util/error.h"
 
 namespace {
@@ -33,7 +36,7 @@ const Command kCommands[] = {
 };
 
 void usage() {
-  std::fprintf(stderr, "usage: spacequant <command> [options]   (spacequant <command> --help)\n\ncommands:\n");
+  std::fprintf(stderr, "usage: spacequant <command> [options]   (spacequant <command> --help; spacequant --version)\n\ncommands:\n");
   for (const auto& c : kCommands) std::fprintf(stderr, "  %-12s %s\n", c.name, c.help);
 }
 
@@ -43,6 +46,10 @@ int main(int argc, char** argv) {
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
     usage();
     return argc < 2 ? 2 : 0;
+  }
+  if (!std::strcmp(argv[1], "--version")) {
+    std::printf("spacequant: libtorch %s, allocator %s\n", TORCH_VERSION, sq::active_allocator().c_str());
+    return 0;
   }
   for (const auto& c : kCommands) {
     if (std::strcmp(argv[1], c.name) != 0) continue;

@@ -14,6 +14,7 @@
 #include "models/ursonet.h"
 #include "train/loss.h"
 #include "train/orientation.h"
+#include "util/allocator.h"
 #include "util/error.h"
 #include "util/progress.h"
 
@@ -43,6 +44,7 @@ nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& ste
   return {{"what", c.what},
           {"bits", c.bits},
           {"engine", c.engine},
+          {"int_path", c.engine == "int" ? c.int_path : ""},
           {"batch", c.batch},
           {"image_size", std::to_string(c.image_h) + "x" + std::to_string(c.image_w)},
           {"threads", at::get_num_threads()},
@@ -51,7 +53,8 @@ nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& ste
           {"min_s", sorted.front()},
           {"max_s", sorted.back()},
           {"images_per_s", c.batch / median},
-          {"peak_rss_mb", peak_rss_mb()}};
+          {"peak_rss_mb", peak_rss_mb()},
+          {"allocator", active_allocator()}};
 }
 
 }  // namespace
@@ -91,7 +94,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
     torch::NoGradGuard g;
     if (parse_engine(c.engine) == Engine::Torch) return time_steps(c, [&] { model->forward(images); });
     SQ_CHECK(model->quantized(), "bench infer --engine int needs --bits of a quantized config");
-    const IntegerBackbone integer(*model);
+    const IntegerBackbone integer(*model, parse_integer_path(c.int_path));
     return time_steps(c, [&] { model->heads(integer.features(images)); });
   }
   if (c.what == "loader") {

@@ -1,6 +1,6 @@
 // Benchmarks (SPEC section 9): warm-up, then repeated timed steps; one JSON object
-// {"what", "bits", "engine", "batch", "image_size", "threads", "steps", "median_s", "min_s",
-//  "max_s", "images_per_s", "peak_rss_mb"}. Speed is measured here, never asserted.
+// {"what", "bits", "engine", "int_path", "batch", "image_size", "threads", "steps", "median_s", "min_s",
+//  "max_s", "images_per_s", "peak_rss_mb", "allocator"}. Speed is measured here, never asserted.
 #pragma once
 
 #include <nlohmann/json_fwd.hpp>
@@ -12,6 +12,7 @@ struct BenchConfig {
   std::string what = "train-step";  // train-step | infer | loader
   std::string bits = "float";
   std::string engine = "torch";  // infer: torch, or int (the export's integer engine)
+  std::string int_path = "fast";  // --engine int: fast or reference
   int batch = 8;
   int image_h = 240, image_w = 240;
   int ori_bins = 16;

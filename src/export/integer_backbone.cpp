@@ -9,9 +9,21 @@
 
 namespace sq {
 
-IntegerBackbone::IntegerBackbone(MobileURSONetImpl& model) : engine_(streamline(build_export_graph(model))) {}
+IntegerPath parse_integer_path(const std::string& name) {
+  if (name == "fast") return IntegerPath::Fast;
+  if (name == "reference") return IntegerPath::Reference;
+  SQ_FAIL("integer engine path '" << name << "': allowed: fast, reference");
+}
 
-IntegerBackbone::IntegerBackbone(ExportGraph streamlined) : engine_(std::move(streamlined)) {}
+const char* integer_path_name(IntegerPath p) { return p == IntegerPath::Fast ? "fast" : "reference"; }
+
+IntegerBackbone::IntegerBackbone(MobileURSONetImpl& model, IntegerPath path)
+    : IntegerBackbone(streamline(build_export_graph(model)), path) {}
+
+IntegerBackbone::IntegerBackbone(ExportGraph streamlined, IntegerPath path)
+    : engine_(std::move(streamlined)), path_(path) {
+  if (path_ == IntegerPath::Fast) fast_ = std::make_unique<FastIntegerEngine>(engine_.graph());
+}
 
 QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
   const Value& in = engine_.graph().value(engine_.graph().input);
@@ -19,8 +31,9 @@ QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
                images.size(3) == in.shape[2],
            "integer engine: images " << images.sizes() << " do not match the graph input [B, " << in.shape[0] << ", "
                                      << in.shape[1] << ", " << in.shape[2] << "]");
-  const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous();
   const Value& out = engine_.output();
+  if (fast_) return {fast_->run(images).to(torch::kFloat64), out.scale};
+  const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous();
   const int64_t batch = x.size(0), per_image = x[0].numel();
   const int64_t out_numel = out.shape[0] * out.shape[1] * out.shape[2];
   auto y = torch::empty({batch, out.shape[0], out.shape[1], out.shape[2]}, torch::kInt32);

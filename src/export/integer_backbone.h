@@ -1,11 +1,16 @@
-// The integer reference engine behind `eval / predict --engine int`: a quantized
-// model's backbone lowered to the streamlined integer graph and run on batches of
-// images (one image per thread), its codes then back to the features the float heads
-// take.
+// The integer engine behind `eval / predict --engine int`: a quantized model's backbone
+// lowered to the streamlined integer graph and run on batches of images, its codes then
+// back to the features the float heads take. Two paths compute the same codes:
+//   Fast      (default) export/fast_int_engine.h, libtorch convolutions over the codes;
+//   Reference export/int_engine.h, plain integer loops, one image per thread: the oracle.
 #pragma once
 
 #include <torch/types.h>
 
+#include <memory>
+#include <string>
+
+#include "export/fast_int_engine.h"
 #include "export/int_engine.h"
 #include "models/ursonet.h"
 #include "quant/integer_engine.h"
@@ -16,20 +21,28 @@ namespace sq {
 // times the float32 scale, on `device`.
 torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& device);
 
+enum class IntegerPath { Fast, Reference };
+// "fast" | "reference"; errors name the value and what is allowed.
+IntegerPath parse_integer_path(const std::string& name);
+const char* integer_path_name(IntegerPath p);
+
 class IntegerBackbone {
  public:
-  explicit IntegerBackbone(MobileURSONetImpl& model);  // export graph + streamline
-  explicit IntegerBackbone(ExportGraph streamlined);
+  explicit IntegerBackbone(MobileURSONetImpl& model, IntegerPath path = IntegerPath::Fast);  // export + streamline
+  explicit IntegerBackbone(ExportGraph streamlined, IntegerPath path = IntegerPath::Fast);
 
   // images [B, 3, H, W] -> output codes [B, C, h, w] (float64 integers) and their scale.
   QuantTensor codes(const torch::Tensor& images) const;
   // As the fake-quant backbone's output: float32 codes times the float32 scale.
   torch::Tensor features(const torch::Tensor& images) const;
 
-  const IntegerEngine& engine() const { return engine_; }
+  const IntegerEngine& engine() const { return engine_; }  // the reference engine
+  IntegerPath path() const { return path_; }
 
  private:
   IntegerEngine engine_;
+  std::unique_ptr<FastIntegerEngine> fast_;  // set on the fast path
+  IntegerPath path_;
 };
 
 }  // namespace sq

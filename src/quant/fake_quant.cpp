@@ -32,18 +32,69 @@ bool fused_path(const torch::Tensor& x) {
   return x.device().is_cpu() && x.scalar_type() == torch::kFloat && x.is_contiguous();
 }
 
+// x^ = round(clamp(x / s)) * s over [b, e). Clamping before rounding is the same as
+// after: the bounds are integers. AVX2 where the CPU has it.
+__attribute__((target_clones("avx2", "default"))) void forward_values(const float* in, float* o, int64_t n,
+                                                                      float s, float lo, float hi) {
+  for (int64_t i = 0; i < n; ++i) o[i] = round_half_even(std::min(std::max(in[i] / s, lo), hi)) * s;
+}
+
+// grad_x = grad inside the range, 0 outside; returns this range's share of the scale
+// gradient sum(grad * (inside ? round(v) - v : the clamp bound)). The terms go through a
+// block buffer into kLanes partial sums (added in a fixed order) so that both loops
+// vectorize (this file is compiled with -fno-trapping-math, which lets the selects
+// vectorize and leaves the rounding alone: CMakeLists.txt).
+constexpr int64_t kBlock = 256;
+constexpr int kLanes = 16;
+__attribute__((target_clones("avx2", "default"))) double backward_values(
+    const float* in, const float* gp, float* gxp, int64_t n, float s, float lo, float hi) {
+  float part[kLanes] = {};
+  float term[kBlock];
+  double sum = 0;
+  for (int64_t i0 = 0; i0 < n; i0 += kBlock) {
+    const int64_t len = std::min(kBlock, n - i0);
+    const float* x = in + i0;
+    const float* g = gp + i0;
+    float* gx = gxp + i0;
+    for (int64_t i = 0; i < len; ++i) {
+      const float v = x[i] / s;
+      const float c = std::min(std::max(v, lo), hi);
+      const bool inside = v == c;
+      gx[i] = inside ? g[i] : 0.0f;
+      term[i] = g[i] * (inside ? round_half_even(c) - v : c);
+    }
+    if (len == kBlock) {
+      for (int64_t i = 0; i < kBlock; i += kLanes)
+        for (int j = 0; j < kLanes; ++j) part[j] += term[i + j];
+    } else {
+      for (int64_t i = 0; i < len; ++i) sum += term[i];
+    }
+  }
+  for (int j = 0; j < kLanes; ++j) sum += part[j];
+  return sum;
+}
+
+// The per-channel weight quantizer's backward over one channel: its clamp acts on the
+// rounded value (round_ste), so the gradient passes where round(w/s) is inside.
+__attribute__((target_clones("avx2", "default"))) double weight_backward_values(const float* w, const float* g,
+                                                                                float* gw, int64_t n, float s,
+                                                                                float lo, float hi) {
+  double sum = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    const float v = w[i] / s, r = round_half_even(v);
+    const bool inside = r >= lo && r <= hi;
+    gw[i] = inside ? g[i] : 0.0f;
+    sum += g[i] * (inside ? r - v : std::min(std::max(r, lo), hi));
+  }
+  return sum;
+}
+
 torch::Tensor forward_fused(const torch::Tensor& x, float s, IntRange r) {
   auto out = torch::empty_like(x);
   const float* in = x.data_ptr<float>();
   float* o = out.data_ptr<float>();
   const float lo = static_cast<float>(r.qmin), hi = static_cast<float>(r.qmax);
-  at::parallel_for(0, x.numel(), kGrain, [&](int64_t b, int64_t e) {
-    for (int64_t i = b; i < e; ++i) {
-      // Clamping before rounding is the same as after: the bounds are integers.
-      const float v = std::min(std::max(in[i] / s, lo), hi);
-      o[i] = round_half_even(v) * s;
-    }
-  });
+  at::parallel_for(0, x.numel(), kGrain, [&](int64_t b, int64_t e) { forward_values(in + b, o + b, e - b, s, lo, hi); });
   return out;
 }
 
@@ -58,17 +109,7 @@ torch::Tensor backward_fused(const torch::Tensor& x, const torch::Tensor& grad, 
   const float lo = static_cast<float>(r.qmin), hi = static_cast<float>(r.qmax);
   *grad_s = at::parallel_reduce(
       0, x.numel(), kGrain, 0.0,
-      [&](int64_t b, int64_t e, double acc) {
-        float part = 0.0f;  // per-chunk partial in float, chunks summed in double
-        for (int64_t i = b; i < e; ++i) {
-          const float v = in[i] / s;
-          const bool inside = v >= lo && v <= hi;
-          const float c = std::min(std::max(v, lo), hi);
-          gxp[i] = inside ? gp[i] : 0.0f;
-          part += gp[i] * (inside ? round_half_even(c) - v : c);
-        }
-        return acc + part;
-      },
+      [&](int64_t b, int64_t e, double acc) { return acc + backward_values(in + b, gp + b, gxp + b, e - b, s, lo, hi); },
       [](double a, double b) { return a + b; });
   return gx;
 }
@@ -114,6 +155,75 @@ class PerTensorFakeQuant : public torch::autograd::Function<PerTensorFakeQuant> 
   }
 };
 
+// Per-channel weight fake quantization with the scale from the weights' max (Brevitas'
+// stats scale), forward and backward each one pass over the weights, parallel over
+// output channels. The same values and the same gradient as the libtorch composition
+//   s = clamp_min(max|w_c|, min_scale) / qmax;  w^ = clamp(round_ste(w / s)) * s
+// (the gradient through the max goes to the first largest |w|), up to float rounding of
+// the gradient sums.
+class StatsWeightFakeQuant : public torch::autograd::Function<StatsWeightFakeQuant> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& w, int64_t qmin,
+                               int64_t qmax, double min_scale) {
+    const int64_t channels = w.size(0), per = w.numel() / channels;
+    auto out = torch::empty_like(w);
+    auto scale = torch::empty({channels}, w.options());
+    auto argmax = torch::empty({channels}, w.options().dtype(torch::kLong));
+    const float* wp = w.data_ptr<float>();
+    float* op = out.data_ptr<float>();
+    float* sp = scale.data_ptr<float>();
+    int64_t* ap = argmax.data_ptr<int64_t>();
+    const float lo = static_cast<float>(qmin), hi = static_cast<float>(qmax);
+    at::parallel_for(0, channels, 1, [&](int64_t b, int64_t e) {
+      for (int64_t c = b; c < e; ++c) {
+        const float* x = wp + c * per;
+        int64_t arg = 0;
+        float m = std::fabs(x[0]);
+        for (int64_t i = 1; i < per; ++i)
+          if (std::fabs(x[i]) > m) m = std::fabs(x[i]), arg = i;
+        const float s = std::max(m, static_cast<float>(min_scale)) / static_cast<float>(qmax);
+        sp[c] = s;
+        ap[c] = m >= static_cast<float>(min_scale) ? arg : -1;  // -1: the clamp stops the gradient
+        forward_values(x, op + c * per, per, s, lo, hi);
+      }
+    });
+    ctx->save_for_backward({w, scale, argmax});
+    ctx->saved_data["qmin"] = qmin;
+    ctx->saved_data["qmax"] = qmax;
+    return out;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const auto& w = saved[0];
+    const auto g = grads[0].contiguous();
+    const float* sp = saved[1].data_ptr<float>();
+    const int64_t* ap = saved[2].data_ptr<int64_t>();
+    const float lo = static_cast<float>(ctx->saved_data["qmin"].toInt());
+    const float hi = static_cast<float>(ctx->saved_data["qmax"].toInt());
+    const int64_t channels = w.size(0), per = w.numel() / channels;
+    auto gw = torch::empty_like(w);
+    const float* wp = w.data_ptr<float>();
+    const float* gp = g.data_ptr<float>();
+    float* gwp = gw.data_ptr<float>();
+    at::parallel_for(0, channels, 1, [&](int64_t b, int64_t e) {
+      for (int64_t c = b; c < e; ++c) {
+        // d/ds of clamp(round(w/s)) s = round(v) - v where the clamp passes round(v), the
+        // bound where it does not; through s = max|w| / qmax it reaches the largest |w| as
+        // sign(w) / qmax.
+        const double ds = weight_backward_values(wp + c * per, gp + c * per, gwp + c * per, per, sp[c], lo, hi);
+        if (ap[c] >= 0) {
+          const int64_t i = c * per + ap[c];
+          const float sign = wp[i] > 0 ? 1.0f : (wp[i] < 0 ? -1.0f : 0.0f);
+          gwp[i] += static_cast<float>(ds / static_cast<double>(hi)) * sign;
+        }
+      }
+    });
+    return {gw, torch::Tensor(), torch::Tensor(), torch::Tensor()};
+  }
+};
+
 // Broadcast shape of a per-channel scale over a [C, ...] weight.
 torch::Tensor channel_view(const torch::Tensor& scale, const torch::Tensor& w) {
   std::vector<int64_t> shape(w.dim(), 1);
@@ -134,6 +244,13 @@ torch::Tensor fake_quant_per_tensor(const torch::Tensor& x, const torch::Tensor&
 torch::Tensor fake_quant_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range) {
   const auto s = channel_view(scale, w);
   return torch::clamp(round_ste(w / s), range.qmin, range.qmax) * s;
+}
+
+torch::Tensor fake_quant_per_channel_stats(const torch::Tensor& w, IntRange range, double min_scale) {
+  if (w.device().is_cpu() && w.scalar_type() == torch::kFloat && w.is_contiguous() && w.dim() >= 1 && w.numel() > 0)
+    return StatsWeightFakeQuant::apply(w, range.qmin, range.qmax, min_scale);
+  const auto s = std::get<0>(w.abs().flatten(1).max(1)).clamp_min(min_scale) / static_cast<double>(range.qmax);
+  return fake_quant_per_channel(w, s, range);
 }
 
 torch::Tensor quant_codes_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range) {

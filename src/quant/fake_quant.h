@@ -22,7 +22,10 @@ torch::Tensor fake_quant_per_tensor(const torch::Tensor& x, const torch::Tensor&
 // Per-output-channel fake quantization of a weight [C, ...] with scale [C]
 // (libtorch ops, autograd through the scale: weights are small).
 torch::Tensor fake_quant_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range);
-// The integer codes of the above (no gradient), same arithmetic.
+// The same with Brevitas' stats scale s_c = max(max|w_c|, min_scale) / qmax (gradient
+// through the max to the largest |w|), fused: one pass forward, one backward.
+torch::Tensor fake_quant_per_channel_stats(const torch::Tensor& w, IntRange range, double min_scale);
+// The integer codes of fake_quant_per_channel (no gradient), same arithmetic.
 torch::Tensor quant_codes_per_channel(const torch::Tensor& w, const torch::Tensor& scale, IntRange range);
 
 // Binarized weight: scale[c] * sign(w), sign(0) = +1; gradient straight through sign.

@@ -52,6 +52,7 @@ torch::Tensor WeightQuantizerImpl::scale(const torch::Tensor& w) {
 }
 
 torch::Tensor WeightQuantizerImpl::forward(const torch::Tensor& w) {
+  if (!binarized() && !learned_.defined()) return fake_quant_per_channel_stats(w, range(), kMinScale);
   const auto s = scale(w);
   return binarized() ? binarize_per_channel(w, s) : fake_quant_per_channel(w, s, range());
 }

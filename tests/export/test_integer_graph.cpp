@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <set>
 #include <nlohmann/json.hpp>
 
 #include "export/from_model.h"
@@ -134,13 +135,28 @@ TEST(IntegerGraph, PassesRefuseWhatTheyCannotLower) {
 // sorted thresholds, and every value (accumulators too) inside its datatype.
 void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, const std::string& what) {
   SCOPED_TRACE(what);
-  const sq::IntegerBackbone integer(*m);
+  const sq::IntegerBackbone integer(*m);  // the fast path
+  const sq::IntegerBackbone reference(*m, sq::IntegerPath::Reference);
+  ASSERT_EQ(integer.path(), sq::IntegerPath::Fast);
   const auto x = pixels(3, c, 5);
   const sq::QuantTensor ref = sq::integer_backbone(*m, x);
-  const sq::QuantTensor got = integer.codes(x);
-  EXPECT_EQ(got.scale, ref.scale);
-  ASSERT_EQ(got.codes.sizes(), ref.codes.sizes());
-  EXPECT_EQ(got.codes.ne(ref.codes).sum().item<int64_t>(), 0) << "of " << ref.codes.numel() << " codes differ";
+  EXPECT_GT(std::get<0>(torch::_unique(ref.codes)).numel(), 3);  // many distinct codes: not a constant model
+  const sq::FastIntegerEngine float64(integer.engine().graph(), /*force_float64=*/true);
+  const std::vector<std::pair<std::string, sq::QuantTensor>> runs = {
+      {"fast", integer.codes(x)},
+      {"reference", reference.codes(x)},
+      {"fast, float64 convs", {float64.run(x).to(torch::kFloat64), ref.scale}}};
+  for (const auto& n : integer.engine().graph().nodes) {  // the verified requantizer, not the search
+    if (n.op == sq::OpType::MultiThreshold) {
+      EXPECT_NE(float64.threshold_form(n.name), "search") << n.name;
+    }
+  }
+  for (const auto& [path, got] : runs) {
+    SCOPED_TRACE(path);
+    EXPECT_EQ(got.scale, ref.scale);
+    ASSERT_EQ(got.codes.sizes(), ref.codes.sizes());
+    EXPECT_EQ(got.codes.ne(ref.codes).sum().item<int64_t>(), 0) << "of " << ref.codes.numel() << " codes differ";
+  }
   EXPECT_GT(ref.codes.abs().sum().item<double>(), 0);  // not all zero
 
   torch::NoGradGuard no_grad;
@@ -213,6 +229,60 @@ TEST(IntegerGraph, NegativeGammaZeroVarianceAndConstantChannels) {
       for (bool inc : n.mt.thresholds.increasing) decreasing += !inc;
   EXPECT_GE(decreasing, 52);
   expect_engine_equals_model(m, c, "special batch norm");
+}
+
+}  // namespace
+
+namespace {
+
+// A conv whose accumulator exceeds 2^24 (600 inputs x 127 x 255) runs in float64, and a
+// 255-level MultiThreshold whose requantizer does not match its thresholds (a = b = 0)
+// is detected and counted by searching the thresholds: still the reference's codes.
+TEST(FastIntegerEngine, WideAccumulatorsAndAWrongEstimateStayExact) {
+  sq::ExportGraph g;
+  const int64_t inputs = 600;
+  g.values["input"] = sq::Value{"input", {inputs, 3, 2}};
+  add_quant(g, quant_node("q0", "input", 8, false, 1.0 / 255));
+  std::vector<int64_t> up(inputs, 127), mixed(inputs);
+  for (int64_t i = 0; i < inputs; ++i) mixed[i] = (i % 7) - 3;
+  conv_bn(g, "c1", "q0", {up, mixed}, 8);
+  add_quant(g, quant_node("q1", "c1.bn", 8, false, 150.0));
+  g.output = "q1";
+  sq::ExportGraph s = sq::streamline(g);
+  EXPECT_GT(s.value("c1").type.bits, 25) << s.value("c1").type.name();
+
+  const sq::FastIntegerEngine fast(s);
+  EXPECT_TRUE(fast.float64_conv("c1"));
+  for (auto& n : s.nodes)
+    if (n.op == sq::OpType::MultiThreshold) {
+      std::fill(n.mt.requant.a.begin(), n.mt.requant.a.end(), 0.0);
+      std::fill(n.mt.requant.b.begin(), n.mt.requant.b.end(), 0.0);
+    }
+  const sq::FastIntegerEngine no_hint(s);
+  // Its levels fall on exact ties ((k + 0.5) * 76,500): the multiply-add form rounds some
+  // of them the other way, the requantizer's own form does not.
+  EXPECT_EQ(fast.threshold_form("q1"), "divide");
+  EXPECT_EQ(no_hint.threshold_form("q1"), "search");  // a = b = 0 does not match the thresholds
+  const sq::IntegerEngine reference(s);
+
+  torch::manual_seed(4);
+  auto x = torch::randint(0, 256, {4, inputs, 3, 2}).to(torch::kFloat) / 255;
+  x[0].fill_(1.0);  // the accumulator's maximum, 600 * 127 * 255 = 19,431,000
+  const auto a = fast.run(x), b = no_hint.run(x);
+  std::set<int32_t> distinct;
+  for (int64_t i = 0; i < x.size(0); ++i) {
+    const auto want = reference.run(x[i].contiguous().data_ptr<float>());
+    const auto got_a = a[i].flatten().to(torch::kInt32).contiguous(), got_b = b[i].flatten().to(torch::kInt32).contiguous();
+    ASSERT_EQ(static_cast<size_t>(got_a.numel()), want.size());
+    for (size_t j = 0; j < want.size(); ++j) {
+      EXPECT_EQ(got_a.data_ptr<int32_t>()[j], want[j]) << "image " << i << " value " << j;
+      EXPECT_EQ(got_b.data_ptr<int32_t>()[j], want[j]) << "image " << i << " value " << j;
+      distinct.insert(want[j]);
+    }
+  }
+  EXPECT_GE(distinct.size(), 3u);  // the comparison is not between constants
+  // By hand: round(19,431,000 * 0.5 / 255 / 150) = round(254.0) = 254.
+  EXPECT_EQ(a[0][0][0][0].item<float>(), 254.0f);
 }
 
 }  // namespace

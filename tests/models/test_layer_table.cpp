@@ -209,6 +209,11 @@ TEST(InfoCli, TextTableAndOptionErrors) {
   EXPECT_EQ(r.rc, 0) << r.output;
   EXPECT_THAT(r.output, HasSubstr("features.18.0"));
   EXPECT_THAT(r.output, HasSubstr("2223872"));
+  // The allocator the build links is the one the binary runs on.
+  EXPECT_THAT(r.output, HasSubstr(std::string("allocator: ") + SPACEQUANT_ALLOCATOR_NAME));
+  r = sq::test::run_cli("--version");
+  EXPECT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr(std::string("allocator ") + SPACEQUANT_ALLOCATOR_NAME));
 
   r = sq::test::run_cli("info --bits float --json");
   EXPECT_EQ(r.rc, 0) << r.output;

@@ -91,6 +91,33 @@ TEST(WeightQuantizer, StraightThroughAndLearnedScaleGradient) {
   }
 }
 
+// The fused stats-scale weight quantizer (one pass forward and backward) equals the
+// libtorch composition it replaces: the same values bit for bit, the same gradient up
+// to float rounding of its sums, the max's gradient on the largest |w|; an all-zero
+// channel stays 0 with no NaN.
+TEST(WeightQuantizer, FusedStatsPathEqualsTheLibtorchComposition) {
+  for (int bits : {2, 3, 4, 6, 8}) {
+    SCOPED_TRACE(bits);
+    const IntRange r = sq::int_range(bits, true, true);
+    auto w0 = random_weight();
+    w0[5].zero_();
+    auto upstream = torch::randn_like(w0);
+    auto w1 = w0.clone().requires_grad_(true), w2 = w0.clone().requires_grad_(true);
+    const auto fused = sq::fake_quant_per_channel_stats(w1, r, 1e-12);
+    const auto s = std::get<0>(w2.abs().flatten(1).max(1)).clamp_min(1e-12) / static_cast<double>(r.qmax);
+    const auto composed = sq::fake_quant_per_channel(w2, s, r);
+    EXPECT_TRUE(torch::equal(fused, composed));
+    EXPECT_EQ(fused[5].abs().sum().item<float>(), 0.0f);
+    (fused * upstream).sum().backward();
+    (composed * upstream).sum().backward();
+    EXPECT_FALSE(w1.grad().isnan().any().item<bool>());
+    EXPECT_TRUE(torch::allclose(w1.grad(), w2.grad(), 1e-4, 1e-5))
+        << (w1.grad() - w2.grad()).abs().max().item<double>();
+    // The gradient through the max is there: it differs from plain straight-through.
+    EXPECT_GT((w1.grad() - upstream).abs().max().item<double>(), 1e-3);
+  }
+}
+
 TEST(FakeQuant, RoundHalfToEvenAtExactTies) {
   // s = 0.25 is exact, so x / s lands exactly on the halves.
   const auto s = torch::tensor(0.25f);
