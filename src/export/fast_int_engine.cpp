@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "util/error.h"
+#include "util/simd.h"
 
 namespace sq {
 
@@ -28,7 +29,7 @@ bool fits_float32(const IntType& t) { return t.min() - 1 >= -kFloat32Exact && t.
 // Vectorized across channels (AVX2 where the CPU has it), no FMA contraction (this file
 // is compiled with -ffp-contract=off: CMakeLists.txt); `out` may alias `acc`.
 template <bool Divide, class T>
-__attribute__((target_clones("avx2", "default"))) void requantize_values(
+SQ_VECTORIZED void requantize_values(
     const T* acc, float* out, int64_t pixels, int64_t channels, const double* m, const double* n, double s,
     double lo, double hi) {
   for (int64_t p = 0; p < pixels; ++p, acc += channels, out += channels) {

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "util/error.h"
+#include "util/simd.h"
 
 namespace sq {
 
@@ -34,7 +35,7 @@ bool fused_path(const torch::Tensor& x) {
 
 // x^ = round(clamp(x / s)) * s over [b, e). Clamping before rounding is the same as
 // after: the bounds are integers. AVX2 where the CPU has it.
-__attribute__((target_clones("avx2", "default"))) void forward_values(const float* in, float* o, int64_t n,
+SQ_VECTORIZED void forward_values(const float* in, float* o, int64_t n,
                                                                       float s, float lo, float hi) {
   for (int64_t i = 0; i < n; ++i) o[i] = round_half_even(std::min(std::max(in[i] / s, lo), hi)) * s;
 }
@@ -46,7 +47,7 @@ __attribute__((target_clones("avx2", "default"))) void forward_values(const floa
 // vectorize and leaves the rounding alone: CMakeLists.txt).
 constexpr int64_t kBlock = 256;
 constexpr int kLanes = 16;
-__attribute__((target_clones("avx2", "default"))) double backward_values(
+SQ_VECTORIZED double backward_values(
     const float* in, const float* gp, float* gxp, int64_t n, float s, float lo, float hi) {
   float part[kLanes] = {};
   float term[kBlock];
@@ -76,7 +77,7 @@ __attribute__((target_clones("avx2", "default"))) double backward_values(
 
 // The per-channel weight quantizer's backward over one channel: its clamp acts on the
 // rounded value (round_ste), so the gradient passes where round(w/s) is inside.
-__attribute__((target_clones("avx2", "default"))) double weight_backward_values(const float* w, const float* g,
+SQ_VECTORIZED double weight_backward_values(const float* w, const float* g,
                                                                                 float* gw, int64_t n, float s,
                                                                                 float lo, float hi) {
   double sum = 0;
