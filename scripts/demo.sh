@@ -5,7 +5,7 @@
 # precision QAT, evaluation with the fake-quant and integer engines, export to QONNX,
 # the integer graph and HLS C++ folded for 250 FPS, C simulation of that C++ on every
 # validation image) into report.md; last, a Kelvins submission of the mixed-precision
-# model through the integer engine, scored. About 26 minutes on 2 cores.
+# model through the integer engine, scored. About 11 minutes on 2 cores (after the build).
 # Knobs (environment): OUT (default demo-out), COUNT, SCALE (quick), THREADS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
