@@ -55,11 +55,12 @@ add_custom_command(OUTPUT ${HLS_LIBRARY_CPP}
 set_source_files_properties(${HLS_LIBRARY_CPP} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 # Kernels whose vectorization depends on floating-point flags (target_clones gives them
 # an AVX2 version; a per-function optimize attribute would stop inlining instead):
-# the fake quantizers' selects vectorize only without trapping math, and the fast
-# integer engine's requantizer must not be contracted into FMAs.
+# the fake quantizers' selects vectorize only without trapping math, and the
+# requantizer (the definition of a quantized layer's codes) must not be contracted
+# into FMAs.
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/fake_quant.cpp PROPERTIES
                             COMPILE_OPTIONS -fno-trapping-math SKIP_PRECOMPILE_HEADERS ON)
-set_source_files_properties(${PROJECT_SOURCE_DIR}/src/export/fast_int_engine.cpp PROPERTIES
+set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/requantizer.cpp PROPERTIES
                             COMPILE_OPTIONS -ffp-contract=off SKIP_PRECOMPILE_HEADERS ON)
 add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)

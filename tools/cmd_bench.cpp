@@ -13,7 +13,7 @@ int bench(int argc, char** argv) {
   o.add_options()
     ("what", "train-step, infer or loader", cxxopts::value<std::string>())
     ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
-    ("engine", "infer: torch or int (integer engine, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
+    ("engine", "infer: torch (what eval runs: Float32 or the exact quantized evaluation), int (the export's integer graph), fake-quant (training's forward, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
     ("int-path", "infer --engine int: fast (libtorch convolutions over codes) or reference (plain loops)",
      cxxopts::value<std::string>()->default_value("fast"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("8"))

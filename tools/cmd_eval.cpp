@@ -3,6 +3,7 @@
 
 #include "cli_common.h"
 #include "commands.h"
+#include "export/engine_agreement.h"
 #include "export/integer_backbone.h"
 #include "train/checkpoint.h"
 #include "train/trainer.h"
@@ -13,18 +14,48 @@ namespace sq::cli {
 
 namespace {
 
-// Shared by eval and predict: the options that say which model runs on which images.
-void add_model_data_options(cxxopts::Options& o, const std::string& default_split) {
+// Shared by eval, predict and agreement: which model runs on which images.
+void add_model_data_options(cxxopts::Options& o, const std::string& default_split, bool engines) {
   o.add_options()
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("checkpoint", "checkpoint (.pt)", cxxopts::value<std::string>())
     ("split", "val, train, test or real_test", cxxopts::value<std::string>()->default_value(default_split))
-    ("engine", "torch (fake-quant / Float32) or int (the integer reference engine of the export, quantized checkpoints)",
-     cxxopts::value<std::string>()->default_value("torch"))
     ("batch", "batch size", cxxopts::value<int>()->default_value("16"))
     ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
-    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"));
+  if (engines)
+    o.add_options()
+      ("engine", "torch (the model in libtorch: Float32, or a quantized checkpoint's exact evaluation) or int (the "
+                 "export's integer graph, quantized checkpoints); both give the same codes",
+       cxxopts::value<std::string>()->default_value("torch"))
+      ("device", "cpu or cuda[:N] (a quantized checkpoint's backbone runs on the CPU)",
+       cxxopts::value<std::string>()->default_value("cpu"));
+}
+
+struct ModelData {
+  LoadedCheckpoint loaded;
+  Dataset dataset;
+  std::vector<Sample> samples;
+  std::unique_ptr<DataLoader> loader;
+};
+
+ModelData open_model_data(const cxxopts::ParseResult& r) {
+  require(r, "data");
+  require(r, "checkpoint");
+  set_threads(r["threads"].as<int>());
+  const std::string ckpt = r["checkpoint"].as<std::string>();
+  ModelData m;
+  m.dataset = open_dataset(r["data"].as<std::string>());
+  m.loaded = load_checkpoint(ckpt);
+  m.samples = samples_for_split(m.dataset, ckpt, r["split"].as<std::string>());
+  SQ_CHECK(!m.samples.empty(), "split '" << r["split"].as<std::string>() << "' of '" << r["data"].as<std::string>()
+                                         << "' has no images");
+  LoaderOptions lo;
+  lo.batch_size = r["batch"].as<int>();
+  lo.image_size = ImageSize{m.loaded.meta.model.image_h, m.loaded.meta.model.image_w};
+  lo.workers = r["workers"].as<int>();
+  m.loader = std::make_unique<DataLoader>(m.samples, m.dataset.camera, lo);
+  return m;
 }
 
 struct ModelRun {
@@ -35,33 +66,23 @@ struct ModelRun {
 };
 
 ModelRun run_model(const cxxopts::ParseResult& r) {
-  require(r, "data");
-  require(r, "checkpoint");
   const Engine engine = parse_engine(r["engine"].as<std::string>());
-  set_threads(r["threads"].as<int>());
+  ModelData m = open_model_data(r);
   const std::string ckpt = r["checkpoint"].as<std::string>();
-  ModelRun run;
-  run.dataset = open_dataset(r["data"].as<std::string>());
-  LoadedCheckpoint loaded = load_checkpoint(ckpt);
-  SQ_CHECK(engine != Engine::Integer || loaded.model->quantized(),
+  SQ_CHECK(engine != Engine::Integer || m.loaded.model->quantized(),
            "--engine int: checkpoint '" << ckpt << "' is Float32; the integer engine runs quantized checkpoints");
-  run.samples = samples_for_split(run.dataset, ckpt, r["split"].as<std::string>());
-  SQ_CHECK(!run.samples.empty(), "split '" << r["split"].as<std::string>() << "' of '"
-                                           << r["data"].as<std::string>() << "' has no images");
-  LoaderOptions lo;
-  lo.batch_size = r["batch"].as<int>();
-  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
-  lo.workers = r["workers"].as<int>();
-  DataLoader loader(run.samples, run.dataset.camera, lo);
   const torch::Device device = parse_device(r["device"].as<std::string>());
-  loaded.model->to(device);
-  OrientationBins bins(loaded.meta.model.ori_bins);
-  BackboneFn backbone;
+  m.loaded.model->to(device);
+  OrientationBins bins(m.loaded.meta.model.ori_bins);
+  BackboneFn backbone;  // torch: evaluate()'s own (exact for a quantized checkpoint)
   if (engine == Engine::Integer) {
-    auto integer = std::make_shared<IntegerBackbone>(*loaded.model);
+    auto integer = std::make_shared<IntegerBackbone>(*m.loaded.model);
     backbone = [integer](const torch::Tensor& images) { return integer->features(images); };
   }
-  run.metrics = evaluate(loaded.model, loader, bins, device, &run.predictions, backbone);
+  ModelRun run;
+  run.metrics = evaluate(m.loaded.model, *m.loader, bins, device, &run.predictions, backbone);
+  run.samples = std::move(m.samples);
+  run.dataset = std::move(m.dataset);
   return run;
 }
 
@@ -69,7 +90,7 @@ ModelRun run_model(const cxxopts::ParseResult& r) {
 
 int eval(int argc, char** argv) {
   cxxopts::Options o("spacequant eval", "ESA metrics of a checkpoint on a dataset split.");
-  add_model_data_options(o, "val");
+  add_model_data_options(o, "val", true);
   o.add_options()("json", "also write the metrics here", cxxopts::value<std::string>())(
       "baseline", "also report the constant predictor (mean training pose)");
   cxxopts::ParseResult r;
@@ -92,7 +113,7 @@ int eval(int argc, char** argv) {
 
 int predict(int argc, char** argv) {
   cxxopts::Options o("spacequant predict", "Kelvins submission CSV (filename,q0,q1,q2,q3,x,y,z).");
-  add_model_data_options(o, "test");
+  add_model_data_options(o, "test", true);
   o.add_options()("out", "submission CSV to write", cxxopts::value<std::string>());
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -102,6 +123,38 @@ int predict(int argc, char** argv) {
   std::printf("wrote %zu predictions to %s\n", run.predictions.size(), r["out"].as<std::string>().c_str());
   if (run.metrics.count > 0) std::printf("%s\n", metrics_to_json(run.metrics).dump(2).c_str());
   return 0;
+}
+
+int agreement(int argc, char** argv) {
+  cxxopts::Options o("spacequant agreement",
+                     "Codes of every quantized value of a quantized checkpoint's backbone: its exact evaluation (what "
+                     "eval reports) against the export's integer graph (must be equal) and training's fake-quant "
+                     "forward (measured).");
+  add_model_data_options(o, "val", false);
+  o.add_options()("json", "also write the per-value counts here", cxxopts::value<std::string>());
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  ModelData m = open_model_data(r);
+  SQ_CHECK(m.loaded.model->quantized(),
+           "agreement: checkpoint '" << r["checkpoint"].as<std::string>() << "' is Float32; it needs a quantized one");
+  const nlohmann::json j = agreement_to_json(measure_agreement(*m.loaded.model, *m.loader));
+  std::printf("%lld images\n", static_cast<long long>(j.at("images").get<int64_t>()));
+  std::printf("%-34s %12s %14s %14s\n", "value", "codes", "integer differ", "fake-q differ");
+  const auto& iv = j.at("integer_vs_exact").at("values");
+  const auto& fv = j.at("fake_quant_vs_exact").at("values");
+  for (size_t k = 0; k < iv.size(); ++k) {
+    int64_t fake = -1;
+    for (const auto& v : fv)
+      if (v.at("name") == iv[k].at("name")) fake = v.at("differ");
+    std::printf("%-34s %12lld %14lld %14s\n", iv[k].at("name").get<std::string>().c_str(),
+                static_cast<long long>(iv[k].at("codes").get<int64_t>()),
+                static_cast<long long>(iv[k].at("differ").get<int64_t>()),
+                fake < 0 ? "-" : std::to_string(fake).c_str());
+  }
+  std::printf("%s.\n%s.\n", describe_comparison(j.at("integer_vs_exact"), "The integer graph").c_str(),
+              describe_comparison(j.at("fake_quant_vs_exact"), "The fake-quant forward").c_str());
+  if (r.count("json")) write_json_atomic(r["json"].as<std::string>(), j);
+  return j.at("integer_vs_exact").at("differ").get<int64_t>() == 0 ? 0 : 1;
 }
 
 }  // namespace sq::cli

@@ -92,7 +92,18 @@ nlohmann::json run_bench(const BenchConfig& c) {
     MobileURSONet model(mc, bits);
     model->eval();
     torch::NoGradGuard g;
-    if (parse_engine(c.engine) == Engine::Torch) return time_steps(c, [&] { model->forward(images); });
+    // fake-quant: training's forward, which evaluation no longer uses (the baseline the
+    // exact evaluation is measured against).
+    if (c.engine == "fake-quant") {
+      SQ_CHECK(model->quantized(), "bench infer --engine fake-quant needs --bits of a quantized config");
+      return time_steps(c, [&] { model->forward(images); });
+    }
+    const Engine engine = parse_engine(c.engine);
+    if (engine == Engine::Torch && !model->quantized()) return time_steps(c, [&] { model->forward(images); });
+    if (engine == Engine::Torch) {  // what eval runs: the exact evaluation
+      const ExactBackbone exact(*model);
+      return time_steps(c, [&] { model->heads(exact.features(images)); });
+    }
     SQ_CHECK(model->quantized(), "bench infer --engine int needs --bits of a quantized config");
     const IntegerBackbone integer(*model, parse_integer_path(c.int_path));
     return time_steps(c, [&] { model->heads(integer.features(images)); });

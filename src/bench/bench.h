@@ -11,7 +11,9 @@ namespace sq {
 struct BenchConfig {
   std::string what = "train-step";  // train-step | infer | loader
   std::string bits = "float";
-  std::string engine = "torch";  // infer: torch, or int (the export's integer engine)
+  // infer: torch (what eval runs: Float32, or the exact quantized evaluation), int (the
+  // export's integer graph), fake-quant (training's forward of a quantized model)
+  std::string engine = "torch";
   std::string int_path = "fast";  // --engine int: fast or reference
   int batch = 8;
   int image_h = 240, image_w = 240;

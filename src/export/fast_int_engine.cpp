@@ -7,7 +7,7 @@
 #include <cmath>
 
 #include "util/error.h"
-#include "util/simd.h"
+#include "quant/requantizer.h"
 
 namespace sq {
 
@@ -19,27 +19,9 @@ constexpr auto kChannelsLast = at::MemoryFormat::ChannelsLast;
 
 bool fits_float32(const IntType& t) { return t.min() - 1 >= -kFloat32Exact && t.max() + 1 <= kFloat32Exact; }
 
-// A layer's requantizer over `pixels` pixels of C channels each (channels-last), in one
-// of two forms:
-//   MultiplyAdd: out[p][c] = clamp(nearbyint(acc[p][c] * m[c] + n[c]), lo, hi),
-//                m = a / s, n = b / s (no division: the fast form);
-//   Divide:      out[p][c] = clamp(nearbyint((acc[p][c] * m[c] + n[c]) / s), lo, hi),
-//                m = a, n = b: quant/requantizer.h's float64 operations in its order.
-// Either is a monotone function of acc, which is all the verification below needs.
-// Vectorized across channels (AVX2 where the CPU has it), no FMA contraction (this file
-// is compiled with -ffp-contract=off: CMakeLists.txt); `out` may alias `acc`.
-template <bool Divide, class T>
-SQ_VECTORIZED void requantize_values(
-    const T* acc, float* out, int64_t pixels, int64_t channels, const double* m, const double* n, double s,
-    double lo, double hi) {
-  for (int64_t p = 0; p < pixels; ++p, acc += channels, out += channels) {
-    for (int64_t c = 0; c < channels; ++c) {
-      const double affine = static_cast<double>(acc[c]) * m[c] + n[c];
-      const double v = std::nearbyint(Divide ? affine / s : affine);
-      out[c] = static_cast<float>(std::min(std::max(v, lo), hi));
-    }
-  }
-}
+// A layer's requantizer runs in one of quant/requantizer.h's two forms (MultiplyAdd:
+// m = a / s, n = b / s, no division; Divide: the requantizer's own operations). Either
+// is a monotone function of acc, which is all the verification below needs.
 
 // FINN's MultiThreshold by a binary search in each channel's sorted row:
 //   out[c] = offset + #{k : acc >= t_ck} (increasing) or #{k : acc <= t_ck} (decreasing).
@@ -54,7 +36,7 @@ void search_thresholds(const T* acc, float* out, int64_t channels, const T* t, i
   }
 }
 
-// Whether requantize_values<Divide>(mul, add, s) equals the thresholds' count on every
+// Whether the requantizer in form Divide (mul, add, s) equals the thresholds' count on every
 // accumulator of [lo, hi]. Both are monotone step functions of acc (each IEEE operation
 // rounding to nearest is monotone), so they agree everywhere when they agree on both
 // sides of every threshold that lies in the range, and at the ends for those outside.
@@ -68,8 +50,8 @@ bool requantizer_matches(const MultiThreshold& m, int c, double mul, double add,
   auto level_at = [&](int64_t acc) {
     const double v = static_cast<double>(acc);
     float code = 0;
-    requantize_values<Divide>(&v, &code, 1, 1, &mul, &add, s, static_cast<double>(out.qmin),
-                              static_cast<double>(out.qmax));
+    requantize_channels_last(&v, &code, 1, 1, &mul, &add, s, static_cast<double>(out.qmin),
+                             static_cast<double>(out.qmax), Divide);
     return static_cast<int64_t>(code) - m.out_offset;
   };
   for (int64_t k = 0; k < L; ++k) {
@@ -217,14 +199,10 @@ void FastIntegerEngine::requantize(const Thresholds& mt, torch::Tensor& acc) con
   at::parallel_for(0, pixels, grain, [&](int64_t begin, int64_t end) {
     auto run = [&](const auto* src, const auto* t) {
       const int64_t first = begin * channels;
-      if (mt.form == RequantForm::MultiplyAdd) {
-        requantize_values<false>(src + first, o + first, end - begin, channels, mt.mul.data(), mt.add.data(), 1.0,
-                                 mt.qmin, mt.qmax);
-        return;
-      }
-      if (mt.form == RequantForm::Divide) {
-        requantize_values<true>(src + first, o + first, end - begin, channels, mt.mul.data(), mt.add.data(),
-                                mt.out_scale, mt.qmin, mt.qmax);
+      if (mt.form != RequantForm::Search) {
+        const bool divide = mt.form == RequantForm::Divide;
+        requantize_channels_last(src + first, o + first, end - begin, channels, mt.mul.data(), mt.add.data(),
+                                 divide ? mt.out_scale : 1.0, mt.qmin, mt.qmax, divide);
         return;
       }
       for (int64_t p = begin; p < end; ++p)
@@ -239,7 +217,7 @@ void FastIntegerEngine::requantize(const Thresholds& mt, torch::Tensor& acc) con
   acc = out;
 }
 
-torch::Tensor FastIntegerEngine::run(const torch::Tensor& images) const {
+torch::Tensor FastIntegerEngine::run(const torch::Tensor& images, CodeTrace* trace) const {
   SQ_CHECK(images.dim() == 4 && images.size(1) == input_shape_[0] && images.size(2) == input_shape_[1] &&
                images.size(3) == input_shape_[2],
            "fast integer engine: images " << images.sizes() << " do not match the graph input [B, "
@@ -277,6 +255,7 @@ torch::Tensor FastIntegerEngine::run(const torch::Tensor& images) const {
         SQ_FAIL("fast integer engine: unexpected batch norm '" << s.name << "'");
     }
     for (size_t k : s.last_use) values.erase(s.inputs[k]);
+    if (trace && s.op != OpType::Conv) trace->push_back({s.output, y.clone()});  // later steps may work in place
     values[s.output] = std::move(y);
   }
   return values.at(output_).contiguous();

@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "export/graph.h"
+#include "quant/code_trace.h"
 
 namespace sq {
 
@@ -39,8 +40,9 @@ class FastIntegerEngine {
   // force_float64: run every conv in float64 (tests the wide path on small models).
   explicit FastIntegerEngine(const ExportGraph& streamlined, bool force_float64 = false);
 
-  // images [B, 3, H, W] float pixels -> output codes [B, C, h, w] as float32 integers.
-  torch::Tensor run(const torch::Tensor& images) const;
+  // images [B, 3, H, W] float pixels -> output codes [B, C, h, w] as float32 integers;
+  // `trace` (optional) receives the codes of every Quant, MultiThreshold and Add.
+  torch::Tensor run(const torch::Tensor& images, CodeTrace* trace = nullptr) const;
 
   // Whether conv `name` accumulates in float64 (its accumulator exceeds 2^24).
   bool float64_conv(const std::string& name) const;

@@ -9,6 +9,13 @@
 
 namespace sq {
 
+Engine parse_engine(const std::string& name) {
+  if (name == "torch") return Engine::Torch;
+  if (name == "int") return Engine::Integer;
+  SQ_FAIL("--engine '" << name << "' is not an engine; allowed: torch (the model in libtorch: Float32, or the exact "
+                          "quantized evaluation), int (the export's integer graph)");
+}
+
 IntegerPath parse_integer_path(const std::string& name) {
   if (name == "fast") return IntegerPath::Fast;
   if (name == "reference") return IntegerPath::Reference;
@@ -25,14 +32,15 @@ IntegerBackbone::IntegerBackbone(ExportGraph streamlined, IntegerPath path)
   if (path_ == IntegerPath::Fast) fast_ = std::make_unique<FastIntegerEngine>(engine_.graph());
 }
 
-QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
+QuantTensor IntegerBackbone::codes(const torch::Tensor& images, CodeTrace* trace) const {
   const Value& in = engine_.graph().value(engine_.graph().input);
   SQ_CHECK(images.dim() == 4 && images.size(1) == in.shape[0] && images.size(2) == in.shape[1] &&
                images.size(3) == in.shape[2],
            "integer engine: images " << images.sizes() << " do not match the graph input [B, " << in.shape[0] << ", "
                                      << in.shape[1] << ", " << in.shape[2] << "]");
   const Value& out = engine_.output();
-  if (fast_) return {fast_->run(images).to(torch::kFloat64), out.scale};
+  if (fast_) return {fast_->run(images, trace).to(torch::kFloat64), out.scale};
+  SQ_CHECK(trace == nullptr, "integer engine: the reference path keeps no trace");
   const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous();
   const int64_t batch = x.size(0), per_image = x[0].numel();
   const int64_t out_numel = out.shape[0] * out.shape[1] * out.shape[2];
@@ -44,10 +52,6 @@ QuantTensor IntegerBackbone::codes(const torch::Tensor& images) const {
     }
   });
   return {y.to(torch::kFloat64), out.scale};
-}
-
-torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& device) {
-  return (q.codes.to(torch::kFloat) * static_cast<float>(q.scale)).to(device);
 }
 
 torch::Tensor IntegerBackbone::features(const torch::Tensor& images) const {

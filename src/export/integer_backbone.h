@@ -13,13 +13,16 @@
 #include "export/fast_int_engine.h"
 #include "export/int_engine.h"
 #include "models/ursonet.h"
-#include "quant/integer_engine.h"
+#include "quant/exact_backbone.h"
 
 namespace sq {
 
-// Output codes and their scale as the fake-quant backbone's output: float32 codes
-// times the float32 scale, on `device`.
-torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& device);
+// What `eval` and `predict` run: torch, the model in libtorch (Float32, or for a
+// quantized checkpoint its exact evaluation, quant/exact_backbone.h), or int, the
+// export's integer graph (quantized checkpoints). The two give the same codes.
+enum class Engine { Torch, Integer };
+// "torch" | "int"; errors name the value and what is allowed.
+Engine parse_engine(const std::string& name);
 
 enum class IntegerPath { Fast, Reference };
 // "fast" | "reference"; errors name the value and what is allowed.
@@ -31,8 +34,9 @@ class IntegerBackbone {
   explicit IntegerBackbone(MobileURSONetImpl& model, IntegerPath path = IntegerPath::Fast);  // export + streamline
   explicit IntegerBackbone(ExportGraph streamlined, IntegerPath path = IntegerPath::Fast);
 
-  // images [B, 3, H, W] -> output codes [B, C, h, w] (float64 integers) and their scale.
-  QuantTensor codes(const torch::Tensor& images) const;
+  // images [B, 3, H, W] -> output codes [B, C, h, w] (float64 integers) and their scale;
+  // `trace` (fast path only) receives every value's codes.
+  QuantTensor codes(const torch::Tensor& images, CodeTrace* trace = nullptr) const;
   // As the fake-quant backbone's output: float32 codes times the float32 scale.
   torch::Tensor features(const torch::Tensor& images) const;
 

@@ -52,13 +52,9 @@ void fold_batchnorm(ExportGraph& g) {
     const int64_t channels = n.conv.out_channels;
     SQ_CHECK(static_cast<int64_t>(bn.bn.gamma.size()) == channels,
              "export: batch norm '" << bn.name << "' has " << bn.bn.gamma.size() << " channels, its conv " << channels);
-    Requantizer r;
-    for (int64_t c = 0; c < channels; ++c) {
-      // The integer engine's order of float64 operations (quant/integer_engine.cpp).
-      const double inv_std = bn.bn.gamma[c] / std::sqrt(bn.bn.var[c] + bn.bn.eps);
-      r.a.push_back(n.conv.weight_scale[c] * s_in * inv_std);
-      r.b.push_back(bn.bn.beta[c] - bn.bn.mean[c] * inv_std);
-    }
+    // The same function gives the exact evaluation its requantizers (quant/exact_backbone.cpp).
+    Requantizer r = batchnorm_requantizer(n.conv.weight_scale, s_in, bn.bn.gamma, bn.bn.beta, bn.bn.mean, bn.bn.var,
+                                          bn.bn.eps);
     out.push_back(n);
     out.push_back(threshold_node(q, n.output, std::move(r)));
     folded.insert(bn.name);

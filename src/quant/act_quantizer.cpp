@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "quant/code_trace.h"
 #include "util/error.h"
 
 namespace sq {
@@ -35,7 +36,9 @@ torch::Tensor ActQuantizerImpl::forward(const torch::Tensor& x) {
     const double per_sample = static_cast<double>(x.numel()) / static_cast<double>(x.size(0));
     s = scale_gradient(s, 1.0 / std::sqrt(per_sample * static_cast<double>(range().qmax)));
   }
-  return fake_quant_per_tensor(x, s, range());
+  auto y = fake_quant_per_tensor(x, s, range());
+  if (ActQuantRecorder* r = ActQuantRecorder::current()) r->record(*this, y, scale_value());
+  return y;
 }
 
 void ActQuantizerImpl::start_calibration() {

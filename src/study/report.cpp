@@ -8,6 +8,7 @@
 #include <sstream>
 #include <thread>
 
+#include "export/engine_agreement.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "study/study.h"
@@ -42,7 +43,8 @@ void table_one(std::ostringstream& out, const std::string& dir) {
     const nlohmann::json eval = read_json_file(join_path(dir, "eval.json"));
     for (const auto& r : eval.at("rows")) rows.push_back(r);
   }
-  nlohmann::json csim;
+  nlohmann::json csim, agreement;
+  if (file_exists(join_path(dir, "eval.json"))) agreement = read_json_file(join_path(dir, "eval.json")).value("agreement", nlohmann::json());
   if (file_exists(join_path(dir, "csim.json"))) {
     csim = read_json_file(join_path(dir, "csim.json"));
     rows.push_back(csim.at("metrics"));
@@ -72,12 +74,23 @@ void table_one(std::ostringstream& out, const std::string& dir) {
   const double mixed = esa_of("allocated mixed QAT"), integer = esa_of("allocated, integer engine");
   out << "\nThe integer engine's row " << (mixed >= 0 && integer == mixed ? "equals" : "DIFFERS FROM")
       << " the allocated mixed row (ESA " << fmt("%.6f", integer) << " against " << fmt("%.6f", mixed) << ")";
-  if (!csim.is_null())
-    out << "; csim ran the HLS C++ on " << csim.at("images").get<int>() << " images: " << csim.at("mismatches").get<int64_t>()
-        << " of " << csim.at("codes").get<int64_t>() << " output codes differ from the integer engine, ESA "
-        << fmt("%.6f", esa_of("allocated, csim (HLS C++)")) << ".\n\n";
-  else
-    out << ".\n\n";
+  if (!csim.is_null()) {
+    const double csim_esa = esa_of("allocated, csim (HLS C++)");
+    out << "; the csim row " << (csim_esa == mixed ? "equals" : "DIFFERS FROM") << " it too: csim ran the HLS C++ on "
+        << csim.at("images").get<int>() << " images, " << csim.at("mismatches").get<int64_t>() << " of "
+        << csim.at("codes").get<int64_t>() << " output codes differ from the integer engine, ESA " << fmt("%.6f", csim_esa);
+    if (csim.contains("first_mismatches") && !csim.at("first_mismatches").empty())
+      out << " (first: " << csim.at("first_mismatches").at(0).dump() << ")";
+  }
+  out << ".\n\n";
+  if (!agreement.is_null()) {
+    // Every quantized value of the allocated model on every validation image: the
+    // mixed rows are the exact evaluation, so this is what makes the rows equal.
+    out << "Value by value on " << agreement.at("images").get<int64_t>() << " validation images: "
+        << describe_comparison(agreement.at("integer_vs_exact"), "the integer graph") << ". For comparison, "
+        << describe_comparison(agreement.at("fake_quant_vs_exact"), "training's fake-quant forward")
+        << " (why no evaluation uses it).\n\n";
+  }
 }
 
 void figures(std::ostringstream& out, const std::string& dir) {

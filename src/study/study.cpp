@@ -9,6 +9,7 @@
 
 #include "export/exporter.h"
 #include "export/hls/csim.h"
+#include "export/engine_agreement.h"
 #include "export/integer_backbone.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
@@ -199,7 +200,17 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   rows.push_back(metrics_row("allocated, integer engine", p.best("allocated"), "int",
                              evaluate_checkpoint(c, p.best("allocated"),
                                                  [integer](const torch::Tensor& x) { return integer->features(x); })));
-  write_json_atomic(p.at("eval.json"), {{"split", "val"}, {"rows", rows}});
+  // Value by value: the integer graph against the exact evaluation (the report names the
+  // first layer that differs, should one ever), and the fake-quant forward, measured.
+  const Dataset ds = open_dataset(c.data);
+  LoaderOptions lo;
+  lo.batch_size = c.batch;
+  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
+  lo.workers = c.workers;
+  DataLoader loader(samples_for_split(ds, p.best("allocated"), "val"), ds.camera, lo);
+  const nlohmann::json agreement = agreement_to_json(measure_agreement(*loaded.model, loader));
+  write_json_atomic(p.at("eval.json"), {{"split", "val"}, {"rows", rows}, {"agreement", agreement}});
+  std::printf("study eval: %s\n", describe_comparison(agreement.at("integer_vs_exact"), "the integer graph").c_str());
 }
 
 void export_stage(const StudyConfig& c, const StudyPaths& p) {

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "quant/exact_backbone.h"
 #include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
 #include "train/loss.h"
@@ -216,12 +217,17 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
                      const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
   torch::NoGradGuard no_grad;
   model->eval();
+  // A quantized model is evaluated by its one exact definition, never by the fake-quant
+  // forward (quant/exact_backbone.h): what the integer graph and the FPGA compute.
+  std::unique_ptr<ExactBackbone> exact;
+  if (!backbone && model->quantized()) exact = std::make_unique<ExactBackbone>(*model);
   MetricsAccumulator acc;
   loader.start_epoch(0);
   Batch b;
   while (loader.next(b)) {
     const auto images = b.images.to(device);
-    auto [logits, pos] = model->heads(backbone ? backbone(images) : model->backbone(images));
+    auto [logits, pos] =
+        model->heads(backbone ? backbone(images) : exact ? exact->features(images) : model->backbone(images));
     auto q_pred = bins.decode(logits.to(torch::kCPU));
     auto t_pred = pos.to(torch::kCPU);
     for (int64_t i = 0; i < q_pred.size(0); ++i) {

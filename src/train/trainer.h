@@ -78,8 +78,10 @@ struct TrainResult {
 TrainResult train(const TrainConfig& c);
 
 // Evaluation without augmentation; `predictions` (optional) receives one pose per image.
-// `backbone` (optional) replaces the model's backbone, e.g. by the integer engine
-// (export/integer_backbone.h); the model's float heads run on its output.
+// A quantized model's backbone runs its exact evaluation (quant/exact_backbone.h), a
+// Float32 model its forward. `backbone` (optional) replaces either, e.g. by the integer
+// graph (export/integer_backbone.h) or the HLS C simulation; the model's float heads run
+// on its output.
 using BackboneFn = std::function<torch::Tensor(const torch::Tensor& images)>;
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
                      const torch::Device& device, std::vector<Prediction>* predictions = nullptr,

@@ -18,7 +18,7 @@
 #include "export/npy.h"
 #include "export/passes.h"
 #include "export/qonnx.h"
-#include "quant/integer_engine.h"
+#include "quant/exact_backbone.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"
@@ -66,7 +66,7 @@ void expect_qonnx_reproduces_fake_quant(sq::MobileURSONet& m, const sq::ModelCon
   sq::write_qonnx(g, bdir + "/model.onnx", true);
   save_input(x, bdir + "/input.npy");
   run_reference(bdir);
-  const sq::QuantTensor fake = sq::fake_quant_backbone(*m, x);
+  const sq::QuantTensor fake = sq::fake_quant_codes(*m, x);
   const auto codes = load_npy_tensor(bdir + "/" + g.output + ".npy") / fake.scale;
   ASSERT_EQ(codes.sizes(), fake.codes.sizes());
   EXPECT_LT((codes - codes.round()).abs().max().item<double>(), 1e-3);  // on the quantizer's grid
@@ -118,7 +118,7 @@ TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const auto a = from_files.codes(x), b = from_model.codes(x);
   EXPECT_EQ(a.scale, b.scale);
   EXPECT_TRUE(torch::equal(a.codes, b.codes));
-  EXPECT_TRUE(torch::equal(a.codes, sq::integer_backbone(*m, x).codes));
+  EXPECT_TRUE(torch::equal(a.codes, sq::ExactBackbone(*m).codes(x).codes));
   const sq::Value& out = from_files.engine().graph().value(g.output);
   EXPECT_EQ(out.type.name(), "UINT4");
 

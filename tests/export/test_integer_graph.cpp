@@ -12,7 +12,7 @@
 #include "export/from_model.h"
 #include "export/integer_backbone.h"
 #include "export/passes.h"
-#include "quant/integer_engine.h"
+#include "quant/exact_backbone.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 
@@ -139,13 +139,21 @@ void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, 
   const sq::IntegerBackbone reference(*m, sq::IntegerPath::Reference);
   ASSERT_EQ(integer.path(), sq::IntegerPath::Fast);
   const auto x = pixels(3, c, 5);
-  const sq::QuantTensor ref = sq::integer_backbone(*m, x);
+  sq::CodeTrace exact_trace, fast_trace;
+  const sq::QuantTensor ref = sq::ExactBackbone(*m).codes(x, &exact_trace);
   EXPECT_GT(std::get<0>(torch::_unique(ref.codes)).numel(), 3);  // many distinct codes: not a constant model
   const sq::FastIntegerEngine float64(integer.engine().graph(), /*force_float64=*/true);
   const std::vector<std::pair<std::string, sq::QuantTensor>> runs = {
-      {"fast", integer.codes(x)},
+      {"fast", integer.codes(x, &fast_trace)},
       {"reference", reference.codes(x)},
-      {"fast, float64 convs", {float64.run(x).to(torch::kFloat64), ref.scale}}};
+      {"fast, float64 convs", {float64.run(x).to(torch::kFloat64), ref.scale}},
+      {"exact, float64 convs", sq::ExactBackbone(*m, /*force_float64=*/true).codes(x)}};
+  // Every quantized value, not only the output: the same names, the same codes.
+  std::vector<sq::CodeDifference> per_value;
+  sq::accumulate_differences(exact_trace, fast_trace, per_value);
+  EXPECT_GE(per_value.size(), 60u);
+  EXPECT_EQ(per_value.size(), exact_trace.size());
+  EXPECT_EQ(sq::total_differing(per_value), 0) << sq::first_difference(per_value)->name;
   for (const auto& n : integer.engine().graph().nodes) {  // the verified requantizer, not the search
     if (n.op == sq::OpType::MultiThreshold) {
       EXPECT_NE(float64.threshold_form(n.name), "search") << n.name;
@@ -161,7 +169,7 @@ void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, 
 
   torch::NoGradGuard no_grad;
   auto [lg, pg] = m->heads(integer.features(x));
-  auto [lr, pr] = m->heads(sq::backbone_features(*m, x, sq::Engine::Integer));
+  auto [lr, pr] = m->heads(sq::features_from_codes(ref, x.device()));
   EXPECT_TRUE(torch::equal(lg, lr));
   EXPECT_TRUE(torch::equal(pg, pr));
 

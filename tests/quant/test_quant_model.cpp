@@ -6,7 +6,8 @@
 #include <filesystem>
 
 #include "models/ursonet.h"
-#include "quant/integer_engine.h"
+#include "quant/exact_backbone.h"
+#include "quant/fake_quant.h"
 #include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
 #include "support/quant_models.h"
@@ -98,35 +99,7 @@ TEST(QuantModel, CheckpointRoundTripGivesIdenticalOutputs) {
   }
 }
 
-TEST(IntegerEngine, MatchesFakeQuantAlmostAlwaysAndGivesTheSamePoses) {
-  const auto c = small_config();
-  for (const std::string preset : {"int8", "paper"}) {
-    auto m = trained_like(preset, c);
-    const auto x = pixels(4, c, 4);
-    const sq::QuantTensor fake = sq::fake_quant_backbone(*m, x);
-    const sq::QuantTensor exact = sq::integer_backbone(*m, x);
-    ASSERT_EQ(fake.codes.sizes(), exact.codes.sizes());
-    EXPECT_EQ(fake.scale, exact.scale);
-    EXPECT_TRUE(torch::equal(exact.codes, exact.codes.round()));
-    const int64_t n = exact.codes.numel();
-    const int64_t differ = fake.codes.ne(exact.codes).sum().item<int64_t>();
-    const double rate = static_cast<double>(differ) / n;
-    std::printf("[%s] integer engine vs fake quant: %lld of %lld backbone output codes differ (%.2e), "
-                "%lld distinct codes\n", preset.c_str(), static_cast<long long>(differ), static_cast<long long>(n),
-                rate, static_cast<long long>(std::get<0>(torch::_unique(exact.codes)).numel()));
-    RecordProperty("differ_" + preset, std::to_string(differ) + "/" + std::to_string(n));
-    EXPECT_LT(rate, 1e-3) << preset;
-    EXPECT_GT(std::get<0>(torch::_unique(exact.codes)).numel(), 3);
-    // Heads on either output: the poses agree.
-    torch::NoGradGuard g;
-    auto [lf, pf] = m->heads(sq::backbone_features(*m, x, sq::Engine::Torch));
-    auto [li, pi] = m->heads(sq::backbone_features(*m, x, sq::Engine::Integer));
-    EXPECT_TRUE(torch::allclose(pf, pi, 1e-3, 1e-3));
-    EXPECT_TRUE(torch::equal(lf.argmax(1), li.argmax(1)));
-  }
-}
-
-TEST(IntegerEngine, RequantizerIsMonotoneAndRoundsHalfToEven) {
+TEST(Requantizer, IsMonotoneAndRoundsHalfToEvenInEveryForm) {
   sq::Requantizer r;
   r.a = {0.5, -0.5};
   r.b = {0.0, 0.25};
@@ -139,9 +112,30 @@ TEST(IntegerEngine, RequantizerIsMonotoneAndRoundsHalfToEven) {
   // channel 1 (negative gamma): decreasing in acc, clamped at 0
   EXPECT_EQ(r.apply_one(1, -4.5), 2);  // 2.25 + 0.25 = 2.5 -> 2
   EXPECT_EQ(r.apply_one(1, 10), 0);
-  const auto acc = torch::tensor({1.0, 3.0, 100.0, -4.5, 10.0, 0.0}, torch::kDouble).reshape({1, 2, 3});
-  const auto out = sq::requantize(r, acc);
-  EXPECT_TRUE(torch::equal(out, torch::tensor({0.0, 2.0, 15.0, 2.0, 0.0, 0.0}, torch::kDouble).reshape({1, 2, 3})));
+  // The vectorized kernel (float64 and float32 accumulators) rounds the same ties.
+  const auto expected = torch::tensor({0.0, 2.0, 15.0, 2.0, 0.0, 0.0}, torch::kFloat).reshape({1, 2, 3, 1});
+  for (auto dtype : {torch::kDouble, torch::kFloat}) {
+    const auto acc = torch::tensor({1.0, 3.0, 100.0, -4.5, 10.0, 0.0}, dtype).reshape({1, 2, 3, 1});
+    EXPECT_TRUE(torch::equal(sq::apply_requantizer(r, acc), expected)) << dtype;
+  }
+  // Every tie of a long run: half to even, as apply_one and the fake quantizer.
+  sq::Requantizer half;
+  half.a = {0.5};
+  half.b = {0.0};
+  half.out_scale = 1.0;
+  half.range = sq::int_range(8, true, false);
+  const auto acc = torch::arange(-255, 256, torch::kFloat).reshape({1, 1, 1, -1});
+  const auto got = sq::apply_requantizer(half, acc);
+  const auto fake = sq::fake_quant_per_tensor(acc * 0.5f, torch::ones({}), half.range);
+  for (int64_t i = 0; i < acc.numel(); ++i) {
+    const float v = acc.flatten()[i].item<float>();
+    ASSERT_EQ(got.flatten()[i].item<float>(), static_cast<float>(half.apply_one(0, v))) << v;
+    ASSERT_EQ(got.flatten()[i].item<float>(), std::min(127.0f, std::nearbyint(v * 0.5f))) << v;  // 127.5 -> 128 -> 127
+  }
+  EXPECT_TRUE(torch::equal(got, fake));
+  EXPECT_EQ(got.flatten()[256].item<float>(), 0.0f);   // acc 1: 0.5 -> 0
+  EXPECT_EQ(got.flatten()[258].item<float>(), 2.0f);   // acc 3: 1.5 -> 2
+  EXPECT_EQ(got.flatten()[254].item<float>(), 0.0f);   // acc -1: -0.5 -> -0
 }
 
 }  // namespace

@@ -1,11 +1,14 @@
 // Quantization-aware training end to end on the tiny synthetic set: int8 QAT from a
 // Float32 checkpoint stays close to it, the paper's mixed precision trains without
-// NaN, QAT resumes exactly, and eval's integer engine agrees with fake quant.
+// NaN, QAT resumes exactly, and predict/eval give the same poses through the model's
+// exact evaluation and through the export's integer graph.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
 #include <filesystem>
+#include <set>
+#include <sstream>
 #include <nlohmann/json.hpp>
 
 #include "quant/quant_backbone.h"
@@ -94,27 +97,57 @@ TEST(Qat, PaperConfigTrainsWithoutNanAndResumesExactly) {
   for (const auto& p : a->named_parameters(true)) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
 }
 
-TEST(Qat, EvalIntegerEngineAgreesWithFakeQuant) {
-  const std::string out = tmp("sq_qat_engine");
-  sq::train(qat_config(out, "paper"));
-  const std::string base = "eval --data " + sq::test::tiny_dataset() + " --checkpoint " + out + "/best.pt --threads 1";
-  auto torch_run = sq::test::run_cli(base + " --engine torch --json " + out + "/torch.json");
-  auto int_run = sq::test::run_cli(base + " --engine int --json " + out + "/int.json");
-  ASSERT_EQ(torch_run.rc, 0) << torch_run.output;
-  ASSERT_EQ(int_run.rc, 0) << int_run.output;
-  const auto jt = sq::read_json_file(out + "/torch.json"), ji = sq::read_json_file(out + "/int.json");
-  EXPECT_NEAR(jt["esa_score"].get<double>(), ji["esa_score"].get<double>(), 1e-9);
-  EXPECT_NEAR(jt["e_q_deg"].get<double>(), ji["e_q_deg"].get<double>(), 1e-6);
-  EXPECT_NEAR(jt["e_t_m"].get<double>(), ji["e_t_m"].get<double>(), 1e-6);
-
+// Trained QAT checkpoints (int8, the paper's map): predict through the model (its exact
+// evaluation) and through the export's integer graph writes the same CSV byte for byte,
+// eval the same metrics, and `agreement` finds no value whose codes differ.
+TEST(Qat, PredictTorchAndIntWriteIdenticalCsvs) {
+  for (const std::string bits : {"int8", "paper"}) {
+    SCOPED_TRACE(bits);
+    const std::string out = tmp("sq_qat_engine_" + bits);
+    sq::train(qat_config(out, bits));
+    const std::string base = " --data " + sq::test::tiny_dataset() + " --checkpoint " + out + "/best.pt --threads 1";
+    for (const std::string split : {"val", "test"}) {
+      auto torch_run = sq::test::run_cli("predict" + base + " --split " + split + " --engine torch --out " + out + "/t.csv");
+      auto int_run = sq::test::run_cli("predict" + base + " --split " + split + " --engine int --out " + out + "/i.csv");
+      ASSERT_EQ(torch_run.rc, 0) << torch_run.output;
+      ASSERT_EQ(int_run.rc, 0) << int_run.output;
+      const std::string t = sq::read_text_file(out + "/t.csv"), i = sq::read_text_file(out + "/i.csv");
+      EXPECT_EQ(t, i) << split;
+      // Not a collapsed model: a distinct pose on every row.
+      std::set<std::string> poses;
+      std::istringstream lines(t);
+      int rows = 0;
+      for (std::string line; std::getline(lines, line); ++rows) poses.insert(line.substr(line.find(',')));
+      EXPECT_GE(rows, 4);
+      EXPECT_EQ(static_cast<int>(poses.size()), rows) << split;
+    }
+    auto te = sq::test::run_cli("eval" + base + " --engine torch --json " + out + "/torch.json");
+    auto ie = sq::test::run_cli("eval" + base + " --engine int --json " + out + "/int.json");
+    ASSERT_EQ(te.rc, 0) << te.output;
+    ASSERT_EQ(ie.rc, 0) << ie.output;
+    EXPECT_EQ(sq::read_json_file(out + "/torch.json"), sq::read_json_file(out + "/int.json"));
+    auto agree = sq::test::run_cli("agreement" + base + " --json " + out + "/agreement.json");
+    ASSERT_EQ(agree.rc, 0) << agree.output;
+    const auto j = sq::read_json_file(out + "/agreement.json");
+    EXPECT_EQ(j["integer_vs_exact"]["differ"], 0);
+    EXPECT_GT(j["integer_vs_exact"]["codes"].get<int64_t>(), 100000);
+    EXPECT_THAT(agree.output, ::testing::HasSubstr("The integer graph equals the exact evaluation"));
+    std::printf("[%s] fake quant vs exact: %lld of %lld codes differ\n", bits.c_str(),
+                static_cast<long long>(j["fake_quant_vs_exact"]["differ"].get<int64_t>()),
+                static_cast<long long>(j["fake_quant_vs_exact"]["codes"].get<int64_t>()));
+  }
+  const std::string base = "eval --data " + sq::test::tiny_dataset() + " --checkpoint " + float_run() + "/best.pt";
   auto bad = sq::test::run_cli(base + " --engine fpga");
   EXPECT_NE(bad.rc, 0);
   EXPECT_THAT(bad.output, ::testing::HasSubstr("'fpga'"));
   EXPECT_THAT(bad.output, ::testing::HasSubstr("int"));
-  auto float_int = sq::test::run_cli("eval --data " + sq::test::tiny_dataset() + " --checkpoint " + float_run() +
-                                     "/best.pt --engine int");
+  auto float_int = sq::test::run_cli(base + " --engine int");
   EXPECT_NE(float_int.rc, 0);
   EXPECT_THAT(float_int.output, ::testing::HasSubstr("Float32"));
+  auto float_agree = sq::test::run_cli("agreement --data " + sq::test::tiny_dataset() + " --checkpoint " + float_run() +
+                                       "/best.pt");
+  EXPECT_NE(float_agree.rc, 0);
+  EXPECT_THAT(float_agree.output, ::testing::HasSubstr("Float32"));
 }
 
 TEST(Qat, CliUsesFineTuningDefaultsAndRejectsBadBits) {
