@@ -46,7 +46,8 @@ LinearSpec linear_spec(torch::nn::LinearImpl& l) {
   return {l.weight.size(0), l.weight.size(1), to_floats(l.weight), to_floats(l.bias)};
 }
 
-class Builder {
+// The export graph as a walker of the backbone's dataflow (quant/module_index.h).
+class Builder : public BackboneWalker {
  public:
   Builder(MobileURSONetImpl& model) : model_(model), idx_(model) {}
 
@@ -56,70 +57,28 @@ class Builder {
     in.name = g_.input;
     in.shape = {3, c.image_h, c.image_w};
     g_.values[in.name] = in;
-
-    const auto blocks = group_blocks(model_.table());
-    std::string x = g_.input;
-    std::string pending;  // the quantizer whose codes x already is
-    for (size_t bi = 0; bi < blocks.size(); ++bi) {
-      const BlockLayers& block = blocks[bi];
-      if (!block.is_inverted_residual()) {
-        const LayerInfo& l = *block.layers[0];
-        auto& conv = idx_.get<QuantConv2dImpl>(l.name);
-        const std::string qname = l.name + ".input_quant";
-        if (conv.input_quant && pending != qname) x = quant(qname, *conv.input_quant, x);
-        x = quant(act_quant_name(l), idx_.get<ActQuantizerImpl>(act_quant_name(l)), conv_bn(l, x));
-        pending.clear();
-        continue;
-      }
-      const std::string shared = shared_quant_name(block.block);
-      const std::string xin = pending == shared ? x : quant(shared, idx_.get<ActQuantizerImpl>(shared), x);
-      std::string next;
-      ActQuantizerImpl& next_q = projection_output_quantizer(idx_, blocks, bi, &next);
-      if (block.residual()) next += ".proj";  // the block's shared quantizer, second use
-      std::string h = xin;
-      for (const LayerInfo* l : block.layers) {
-        const bool project = l->role == LayerRole::Project;
-        h = quant(project ? next : act_quant_name(*l),
-                  project ? next_q : idx_.get<ActQuantizerImpl>(act_quant_name(*l)), conv_bn(*l, h));
-      }
-      if (block.residual()) {
-        Node add;
-        add.op = OpType::Add;
-        add.name = "features." + std::to_string(block.block) + ".add";
-        add.inputs = {xin, h};
-        g_.add(add, g_.value(h).shape);
-        g_.value(add.name).scale = g_.value(xin).scale;
-        x = add.name;
-        pending.clear();
-      } else {
-        x = h;
-        pending = next;
-      }
-    }
-    g_.output = x;
+    g_.output = walk_quantized_backbone(model_, model_.table(), *this, g_.input);
     g_.heads.pos = linear_spec(*model_.pos[0]->as<torch::nn::LinearImpl>());
     g_.heads.ori = linear_spec(*model_.ori[1]->as<torch::nn::LinearImpl>());
     return std::move(g_);
   }
 
- private:
-  std::string quant(const std::string& name, ActQuantizerImpl& q, const std::string& in) {
+  void quantize(const std::string& name, ActQuantizerImpl& q, const std::string& from) override {
     Node n;
     n.op = OpType::Quant;
     n.name = name;
-    n.inputs = {in};
+    n.inputs = {from};
     n.quant = {q.scale_value(), q.options().bits, q.options().is_signed};
-    g_.add(n, g_.value(in).shape);
+    g_.add(n, g_.value(from).shape);
     g_.value(name).scale = n.quant.scale;
-    return name;
   }
 
-  // conv -> batch norm; returns the batch norm's output.
-  std::string conv_bn(const LayerInfo& l, const std::string& in) {
+  // conv -> batch norm -> Quant.
+  void layer(const LayerInfo& l, ActQuantizerImpl& q, const std::string& name, const std::string& from) override {
     Node conv;
     conv.op = OpType::Conv;
     conv.name = l.name;
-    conv.inputs = {in};
+    conv.inputs = {from};
     conv.conv = conv_spec(idx_.get<QuantConv2dImpl>(l.name));
     g_.add(conv, {l.cout, l.out_h, l.out_w});
     Node bn;
@@ -128,9 +87,19 @@ class Builder {
     bn.inputs = {l.name};
     bn.bn = bn_spec(idx_.get<torch::nn::BatchNorm2dImpl>(l.bn_name));
     g_.add(bn, {l.cout, l.out_h, l.out_w});
-    return l.bn_name;
+    quantize(name, q, l.bn_name);
   }
 
+  void add(const std::string& name, const std::string& a, const std::string& b) override {
+    Node add;
+    add.op = OpType::Add;
+    add.name = name;
+    add.inputs = {a, b};
+    g_.add(add, g_.value(b).shape);
+    g_.value(name).scale = g_.value(a).scale;
+  }
+
+ private:
   MobileURSONetImpl& model_;
   ModuleIndex idx_;
   ExportGraph g_;

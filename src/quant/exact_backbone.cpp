@@ -22,10 +22,7 @@ std::vector<double> to_doubles(const torch::Tensor& t) {
   return {d.data_ptr<double>(), d.data_ptr<double>() + d.numel()};
 }
 
-// Registers of the walk: the running value, a block's (requantized) input, its branch.
-enum Register { kX = 0, kXin = 1, kH = 2, kRegisters = 3 };
-
-struct RegisterInfo {  // what a register holds, known when the steps are built
+struct ValueInfo {  // what a value holds, known when the steps are built
   double scale = 1;
   IntRange range;
   int64_t channels = 0;
@@ -71,115 +68,94 @@ torch::Tensor features_from_codes(const QuantTensor& q, const torch::Device& dev
   return (q.codes.to(torch::kFloat) * static_cast<float>(q.scale)).contiguous().to(device);
 }
 
-ExactBackbone::ExactBackbone(MobileURSONetImpl& model, bool force_float64) {
-  SQ_CHECK(model.quantized(), "the exact quantized evaluation needs a quantized model (this one is Float32)");
-  torch::NoGradGuard no_grad;
-  ModuleIndex idx(model);
-  const auto blocks = group_blocks(model.table());
-  RegisterInfo regs[kRegisters];
+// The steps as a walker of the backbone's dataflow (quant/module_index.h), the walk the
+// export graph is built by: the same values under the same names.
+class ExactBackbone::Builder : public BackboneWalker {
+ public:
+  Builder(MobileURSONetImpl& model, bool force_float64, std::vector<Step>& steps)
+      : idx_(model), force_float64_(force_float64), steps_(steps) {}
 
-  auto quantize_input = [&](const std::string& name, const ActQuantizerImpl& q) {
+  void quantize(const std::string& name, ActQuantizerImpl& q, const std::string& from) override {
     Step s;
-    s.op = Op::QuantizeInput;
     s.name = name;
-    s.dst = kX;
-    s.scale = q.scale_value();
-    s.range = q.range();
-    regs[kX] = {s.scale, s.range, 3};
+    s.inputs = {from};
+    if (from == kInput) {  // pixels -> codes
+      s.op = Op::QuantizeInput;
+      s.scale = q.scale_value();
+      s.range = q.range();
+      values_[name] = {s.scale, s.range, 3};
+    } else {  // codes on one scale -> codes of q: a = the input scale, b = 0
+      const ValueInfo& in = values_.at(from);
+      s.op = Op::Requantize;
+      s.requant.a.assign(in.channels, in.scale);
+      s.requant.b.assign(in.channels, 0.0);
+      s.requant.out_scale = q.scale_value();
+      s.requant.range = q.range();
+      values_[name] = {s.requant.out_scale, s.requant.range, in.channels};
+    }
     steps_.push_back(std::move(s));
-  };
-  auto requantize = [&](const std::string& name, const ActQuantizerImpl& q, int src, int dst) {
-    Step s;
-    s.op = Op::Requantize;
-    s.name = name;
-    s.src = src;
-    s.dst = dst;
-    s.requant.a.assign(regs[src].channels, regs[src].scale);
-    s.requant.b.assign(regs[src].channels, 0.0);
-    s.requant.out_scale = q.scale_value();
-    s.requant.range = q.range();
-    regs[dst] = {s.requant.out_scale, s.requant.range, regs[src].channels};
-    steps_.push_back(std::move(s));
-  };
-  auto layer = [&](const LayerInfo& l, const std::string& name, const ActQuantizerImpl& q, int src, int dst) {
-    auto& conv = idx.get<QuantConv2dImpl>(l.name);
-    auto& bn = idx.get<torch::nn::BatchNorm2dImpl>(l.bn_name);
+  }
+
+  void layer(const LayerInfo& l, ActQuantizerImpl& q, const std::string& name, const std::string& from) override {
+    auto& conv = idx_.get<QuantConv2dImpl>(l.name);
+    auto& bn = idx_.get<torch::nn::BatchNorm2dImpl>(l.bn_name);
     auto& wq = *conv.weight_quant;
+    const ValueInfo& in = values_.at(from);
     Step s;
     s.op = Op::Layer;
     s.name = name;
+    s.inputs = {from};
     s.layer = l.name;
-    s.src = src;
-    s.dst = dst;
     const auto codes = wq.codes(conv.weight).to(torch::kCPU);
-    s.wide = force_float64 || !fits_float32(codes, regs[src].range);
+    s.wide = force_float64_ || !fits_float32(codes, in.range);
     s.weight = codes.to(s.wide ? torch::kFloat64 : torch::kFloat32).contiguous(kChannelsLast);
     s.stride = conv.stride;
     s.pad = conv.padding;
     s.groups = conv.groups;
-    s.requant = batchnorm_requantizer(to_doubles(wq.scale(conv.weight)), regs[src].scale, to_doubles(bn.weight),
+    // The function export folds into thresholds (export/passes.cpp), on the same inputs.
+    s.requant = batchnorm_requantizer(to_doubles(wq.scale(conv.weight)), in.scale, to_doubles(bn.weight),
                                       to_doubles(bn.bias), to_doubles(bn.running_mean), to_doubles(bn.running_var),
                                       bn.options.eps());
     s.requant.out_scale = q.scale_value();
     s.requant.range = q.range();
-    regs[dst] = {s.requant.out_scale, s.requant.range, l.cout};
+    values_[name] = {s.requant.out_scale, s.requant.range, l.cout};
     steps_.push_back(std::move(s));
-  };
-
-  // The walk of export/from_model.cpp, on registers instead of graph values.
-  std::string pending;  // the quantizer whose codes kX already holds
-  for (size_t bi = 0; bi < blocks.size(); ++bi) {
-    const BlockLayers& block = blocks[bi];
-    if (!block.is_inverted_residual()) {
-      const LayerInfo& l = *block.layers[0];
-      auto& conv = idx.get<QuantConv2dImpl>(l.name);
-      const std::string qname = l.name + ".input_quant";
-      if (conv.input_quant && pending != qname) {
-        if (l.role == LayerRole::First)
-          quantize_input(qname, *conv.input_quant);
-        else
-          requantize(qname, *conv.input_quant, kX, kX);
-      }
-      SQ_CHECK(!steps_.empty(), "exact evaluation: the first layer '" << l.name << "' has no input quantizer");
-      layer(l, act_quant_name(l), idx.get<ActQuantizerImpl>(act_quant_name(l)), kX, kX);
-      pending.clear();
-      continue;
-    }
-    const std::string shared = shared_quant_name(block.block);
-    int xin = kX;
-    if (pending != shared) {
-      requantize(shared, idx.get<ActQuantizerImpl>(shared), kX, kXin);
-      xin = kXin;
-    }
-    std::string next;
-    const ActQuantizerImpl& next_q = projection_output_quantizer(idx, blocks, bi, &next);
-    if (block.residual()) next += ".proj";  // the block's shared quantizer, second use
-    int src = xin;
-    for (size_t k = 0; k < block.layers.size(); ++k) {
-      const LayerInfo& l = *block.layers[k];
-      const bool project = l.role == LayerRole::Project;
-      const int dst = k + 1 == block.layers.size() && !block.residual() ? kX : kH;
-      layer(l, project ? next : act_quant_name(l), project ? next_q : idx.get<ActQuantizerImpl>(act_quant_name(l)), src,
-            dst);
-      src = dst;
-    }
-    if (block.residual()) {
-      Step s;
-      s.op = Op::Add;
-      s.name = "features." + std::to_string(block.block) + ".add";
-      s.src = xin;
-      s.src2 = kH;
-      s.dst = kX;
-      regs[kX] = {regs[xin].scale, {regs[xin].range.qmin + regs[kH].range.qmin, regs[xin].range.qmax + regs[kH].range.qmax},
-                  regs[xin].channels};
-      steps_.push_back(std::move(s));
-      pending.clear();
-    } else {
-      pending = next;
-    }
   }
-  output_ = kX;
-  out_scale_ = regs[kX].scale;
+
+  void add(const std::string& name, const std::string& a, const std::string& b) override {
+    const ValueInfo &x = values_.at(a), &y = values_.at(b);
+    Step s;
+    s.op = Op::Add;
+    s.name = name;
+    s.inputs = {a, b};
+    values_[name] = {x.scale, {x.range.qmin + y.range.qmin, x.range.qmax + y.range.qmax}, x.channels};
+    steps_.push_back(std::move(s));
+  }
+
+  double scale_of(const std::string& name) const { return values_.at(name).scale; }
+
+  static constexpr const char* kInput = "input";
+
+ private:
+  ModuleIndex idx_;
+  bool force_float64_;
+  std::vector<Step>& steps_;
+  std::map<std::string, ValueInfo> values_;
+};
+
+ExactBackbone::ExactBackbone(MobileURSONetImpl& model, bool force_float64) {
+  SQ_CHECK(model.quantized(), "the exact quantized evaluation needs a quantized model (this one is Float32)");
+  torch::NoGradGuard no_grad;
+  Builder b(model, force_float64, steps_);
+  output_ = walk_quantized_backbone(model, model.table(), b, Builder::kInput);
+  out_scale_ = b.scale_of(output_);
+  // Which inputs each step may free: those no later step reads.
+  std::map<std::string, size_t> last_reader;
+  for (size_t i = 0; i < steps_.size(); ++i)
+    for (const auto& in : steps_[i].inputs) last_reader[in] = i;
+  for (size_t i = 0; i < steps_.size(); ++i)
+    for (const auto& in : steps_[i].inputs)
+      if (last_reader[in] == i && in != output_) steps_[i].last_use.push_back(in);
 }
 
 bool ExactBackbone::float64_conv(const std::string& name) const {
@@ -194,33 +170,33 @@ QuantTensor ExactBackbone::codes(const torch::Tensor& images, CodeTrace* trace) 
   // Channels-last throughout: oneDNN convolves NHWC tensors without reordering, and the
   // requantizer runs along each pixel's channels.
   const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous(kChannelsLast);
-  torch::Tensor regs[kRegisters];
+  std::map<std::string, torch::Tensor> values{{Builder::kInput, x}};
   for (const Step& s : steps_) {
+    const torch::Tensor& in = values.at(s.inputs[0]);
     torch::Tensor y;
     switch (s.op) {
       case Op::QuantizeInput:
-        y = torch::clamp(torch::round(x.to(torch::kFloat64) / s.scale), static_cast<double>(s.range.qmin),
+        y = torch::clamp(torch::round(in.to(torch::kFloat64) / s.scale), static_cast<double>(s.range.qmin),
                          static_cast<double>(s.range.qmax))
                 .to(torch::kFloat32)
                 .contiguous(kChannelsLast);
         break;
-      case Op::Layer: {
-        const torch::Tensor& in = regs[s.src];
+      case Op::Layer:
         y = apply_requantizer(s.requant,
                               torch::conv2d(s.wide ? in.to(torch::kFloat64) : in, s.weight, {}, s.stride, s.pad, 1, s.groups));
         break;
-      }
       case Op::Requantize:
-        y = apply_requantizer(s.requant, regs[s.src]);
+        y = apply_requantizer(s.requant, in);
         break;
       case Op::Add:
-        y = regs[s.src] + regs[s.src2];
+        y = in + values.at(s.inputs[1]);
         break;
     }
+    for (const auto& dead : s.last_use) values.erase(dead);
     if (trace) trace->push_back({s.name, y});
-    regs[s.dst] = std::move(y);
+    values[s.name] = std::move(y);
   }
-  return {regs[output_].to(torch::kFloat64).contiguous(), out_scale_};
+  return {values.at(output_).to(torch::kFloat64).contiguous(), out_scale_};
 }
 
 torch::Tensor ExactBackbone::features(const torch::Tensor& images) const {

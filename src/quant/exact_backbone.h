@@ -54,8 +54,9 @@ class ExactBackbone {
   enum class Op { QuantizeInput, Layer, Requantize, Add };
   struct Step {
     Op op = Op::Layer;
-    std::string name;  // its output, as the export graph names it
-    int src = 0, src2 = 0, dst = 0;  // registers
+    std::string name;                // its output value, as the export graph names it
+    std::vector<std::string> inputs;
+    std::vector<std::string> last_use;  // inputs no later step reads (freed after it)
     double scale = 1;                // QuantizeInput
     IntRange range;                  // QuantizeInput
     std::string layer;               // Layer: the conv's name
@@ -64,8 +65,9 @@ class ExactBackbone {
     bool wide = false;
     Requantizer requant;  // Layer, Requantize
   };
+  class Builder;
   std::vector<Step> steps_;
-  int output_ = 0;
+  std::string output_;
   double out_scale_ = 1;
 };
 

@@ -1,5 +1,5 @@
-// Finding the quantized backbone's modules by the layer table's names, shared by the
-// integer engine and the exporter so both walk the model the same way.
+// Finding the quantized backbone's modules by the layer table's names, and the one walk
+// of its dataflow that the exact evaluation and the exporter both follow.
 #pragma once
 
 #include <torch/nn/module.h>
@@ -40,5 +40,24 @@ std::string shared_quant_name(int block);
 // `name` receives that quantizer's module name.
 ActQuantizerImpl& projection_output_quantizer(ModuleIndex& idx, const std::vector<BlockLayers>& blocks, size_t bi,
                                               std::string* name = nullptr);
+
+// The quantized backbone's dataflow, written once: which value goes through which
+// quantizer, conv and add, in order. Values are named as the export graph names them:
+// a quantizer's module name, ".proj" for a residual block's shared quantizer on its
+// projection output, "features.N.add". The exact evaluation (quant/exact_backbone.h)
+// and the export graph (export/from_model.h) are two walkers of it.
+class BackboneWalker {
+ public:
+  virtual ~BackboneWalker() = default;
+  // Value `from` (the input pixels, or codes) through quantizer q: value `name`.
+  virtual void quantize(const std::string& name, ActQuantizerImpl& q, const std::string& from) = 0;
+  // Layer l's conv and batch norm on value `from`, then quantizer q: value `name`.
+  virtual void layer(const LayerInfo& l, ActQuantizerImpl& q, const std::string& name, const std::string& from) = 0;
+  // a + b, both on a's scale: value `name`.
+  virtual void add(const std::string& name, const std::string& a, const std::string& b) = 0;
+};
+// Walks `model` from the value `input` (the pixels); returns the output value's name.
+std::string walk_quantized_backbone(torch::nn::Module& model, const LayerTable& table, BackboneWalker& w,
+                                    const std::string& input);
 
 }  // namespace sq
