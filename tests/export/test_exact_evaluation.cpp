@@ -8,7 +8,9 @@
 
 #include <cmath>
 #include <limits>
+#include <nlohmann/json.hpp>
 
+#include "export/engine_agreement.h"
 #include "export/from_model.h"
 #include "export/integer_backbone.h"
 #include "export/passes.h"
@@ -165,6 +167,32 @@ TEST(ExactEvaluation, RequantizerEqualsTheThresholdsOnAndNextToEveryBoundary) {
     }
     EXPECT_GT(checked, 10000) << "boundaries checked";
   }
+}
+
+// Differences are counted per value by name, over batches, and the report's sentence
+// names the first value that differs with its counts.
+TEST(ExactEvaluation, DifferencesNameTheirValueAndCount) {
+  auto codes = [](std::vector<double> v) { return torch::tensor(v, torch::kFloat64).reshape({1, 1, 1, -1}); };
+  const sq::CodeTrace exact{{"features.0.2", codes({1, 2, 3})}, {"features.1.conv.0.2", codes({0, 5})}};
+  const sq::CodeTrace other{{"features.0.2", codes({1, 2, 3})}, {"features.1.conv.0.2", codes({1, 5})},
+                            {"only.here", codes({7})}};
+  sq::EngineAgreement a;
+  a.images = 2;
+  for (int batch = 0; batch < 2; ++batch) sq::accumulate_differences(other, exact, a.integer.values);
+  a.integer.images_differing = 1;
+  ASSERT_EQ(a.integer.values.size(), 2u);  // names in both traces only
+  EXPECT_EQ(a.integer.values[1].codes, 4);
+  EXPECT_EQ(a.integer.values[1].differ, 2);
+  EXPECT_EQ(sq::first_difference(a.integer.values)->name, "features.1.conv.0.2");
+  const nlohmann::json j = sq::agreement_to_json(a);
+  EXPECT_EQ(j["integer_vs_exact"]["differ"], 2);
+  EXPECT_EQ(j["integer_vs_exact"]["codes"], 10);
+  const std::string said = sq::describe_comparison(j["integer_vs_exact"], "the integer graph");
+  EXPECT_NE(said.find("differs from the exact evaluation on 2 of 10 codes"), std::string::npos) << said;
+  EXPECT_NE(said.find("'features.1.conv.0.2' (2 of 4 codes)"), std::string::npos) << said;
+  EXPECT_NE(said.find("1 images"), std::string::npos) << said;
+  const std::string equal = sq::describe_comparison(j["fake_quant_vs_exact"], "the fake-quant forward");
+  EXPECT_NE(equal.find("equals the exact evaluation on all 0 codes"), std::string::npos) << equal;
 }
 
 }  // namespace

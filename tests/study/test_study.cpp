@@ -80,7 +80,12 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   const auto eval = read(out + "/eval.json")["rows"];
   ASSERT_EQ(eval.size(), 5u);
   EXPECT_EQ(eval[0]["name"], "Float32");
-  EXPECT_EQ(eval[4]["esa_score"], eval[3]["esa_score"]);
+  // To every digit: the rows are one exact evaluation, whichever engine runs it.
+  for (const char* k : {"esa_score", "e_q_deg", "e_t_m", "count"}) EXPECT_EQ(eval[4][k], eval[3][k]) << k;
+  const auto agreement = read(out + "/eval.json")["agreement"];
+  EXPECT_EQ(agreement["integer_vs_exact"]["differ"], 0);
+  EXPECT_GT(agreement["integer_vs_exact"]["codes"].get<int64_t>(), 0);
+  EXPECT_GE(agreement["fake_quant_vs_exact"]["differ"].get<int64_t>(), 0);
   const auto csim = read(out + "/csim.json");
   EXPECT_TRUE(csim["bit_exact"].get<bool>());
   EXPECT_GT(csim["images"].get<int>(), 0);
@@ -90,6 +95,7 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   std::stringstream report;
   report << std::ifstream(out + "/report.md").rdbuf();
   for (const char* s : {"Table I", "Int8 QAT", "allocated, csim (HLS C++)", "equals the allocated mixed row",
+                        "the csim row equals it too", "the integer graph equals the exact evaluation on all",
                         " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png"})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
