@@ -20,6 +20,8 @@
 #   6. spacequant bench infer --bits float
 #   7. spacequant bench infer --bits paper --engine int
 #   8. spacequant bench infer --bits int8 --engine int
+#   9. spacequant bench infer --bits paper               (the exact evaluation: what eval runs)
+#  10. spacequant bench infer --bits paper --engine fake-quant  (training's forward)
 # Each prints one JSON line; they are collected into $OUT, and a Markdown table with
 # ratio lines goes to stdout (progress and the runs' stderr go to stderr). A run that
 # fails is reported and left out (its ratios print as "-"); the script then exits 1.
@@ -96,6 +98,8 @@ run "$SQ" bench train-step --bits paper
 run "$SQ" bench infer --bits float
 run "$SQ" bench infer --bits paper --engine int
 run "$SQ" bench infer --bits int8 --engine int
+run "$SQ" bench infer --bits paper
+run "$SQ" bench infer --bits paper --engine fake-quant
 mv "$tmp" "$OUT"
 trap - EXIT
 echo "compare.sh: wrote $OUT" >&2
@@ -110,7 +114,8 @@ def label(r):
         who, extra = "PyTorch", ""
     else:
         who = "spacequant"
-        extra = " (int engine, %s)" % r.get("int_path", "") if r.get("engine") == "int" else ""
+        extra = {"int": " (int engine, %s)" % r.get("int_path", ""), "fake-quant": " (fake-quant forward)"}.get(
+            r.get("engine"), " (exact evaluation)" if r["what"] == "infer" and r["bits"] != "float" else "")
     return "%s %s %s%s" % (who, r["what"], r["bits"], extra)
 
 def find(engine, what, bits):
@@ -150,11 +155,14 @@ sq_qat = find("torch", "train-step", "paper")
 sq_inf = find("torch", "infer", "float")
 sq_int_paper = find("int", "infer", "paper")
 sq_int_int8 = find("int", "infer", "int8")
+sq_exact_paper = find("torch", "infer", "paper")
+sq_fake_paper = find("fake-quant", "infer", "paper")
 ratio("spacequant float train-step / PyTorch float train-step", sq_train, pt_train)
 ratio("PyTorch QAT train-step / PyTorch float train-step", pt_qat, pt_train)
 ratio("spacequant QAT (paper) train-step / spacequant float train-step", sq_qat, sq_train)
 ratio("spacequant int engine (paper) infer", sq_int_paper, sq_inf, speed=True)
 ratio("spacequant int engine (int8) infer", sq_int_int8, sq_inf, speed=True)
 ratio("spacequant float infer / PyTorch float infer", sq_inf, pt_inf)
+ratio("spacequant exact evaluation (paper) / fake-quant forward (paper)", sq_exact_paper, sq_fake_paper)
 EOF
 exit "$failed"
