@@ -1,5 +1,5 @@
 // The quantized Mobile-URSONet: structure from the bit-width config, shared residual
-// scales, checkpoint round trip, and the integer-exact engine against fake quant.
+// scales, checkpoint round trip, and the requantizer's rounding.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
