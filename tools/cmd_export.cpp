@@ -17,6 +17,7 @@ int export_model(int argc, char** argv) {
     ("board", "hls: resources are reported against this board (zcu104, ultra96)",
      cxxopts::value<std::string>()->default_value("zcu104"))
     ("backbone-only", "QONNX without the float heads")
+    ("batch", "QONNX: the static batch dimension of its input and outputs", cxxopts::value<int64_t>()->default_value("1"))
     ("force", "replace an existing, non-empty --out");
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -27,6 +28,7 @@ int export_model(int argc, char** argv) {
   opt.out = r["out"].as<std::string>();
   opt.formats = parse_export_formats(r["format"].as<std::string>());
   opt.backbone_only = r.count("backbone-only") > 0;
+  opt.qonnx_batch = r["batch"].as<int64_t>();
   opt.force = r.count("force") > 0;
   opt.target_fps = r["target-fps"].as<double>();
   opt.clock_mhz = r["clock-mhz"].as<double>();

@@ -33,6 +33,8 @@ std::vector<ExportFormat> parse_export_formats(const std::string& list) {
 }
 
 ExportResult export_checkpoint(const ExportOptions& o) {
+  SQ_CHECK(o.qonnx_batch >= 1, "export: --batch " << o.qonnx_batch << " is not a batch size; allowed: 1 or more "
+                                                  "(the QONNX model's static batch dimension, default 1)");
   LoadedCheckpoint loaded = load_checkpoint(o.checkpoint);
   SQ_CHECK(loaded.model->quantized(), "export: checkpoint '" << o.checkpoint
                                                             << "' is Float32; export needs a quantized checkpoint (train --bits CFG --init "
@@ -52,7 +54,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   if (has(ExportFormat::Hls) && !has(ExportFormat::Int)) wanted.insert(wanted.begin(), ExportFormat::Int);
   for (ExportFormat f : wanted) {
     if (f == ExportFormat::Qonnx) {
-      write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only);
+      write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only, o.qonnx_batch);
       result.files.push_back("model.onnx");
       formats.push_back("qonnx");
     } else if (f == ExportFormat::Int) {
@@ -87,6 +89,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
                      {"image_size", {loaded.meta.model.image_h, loaded.meta.model.image_w}},
                      {"formats", formats},
                      {"backbone_only", o.backbone_only},
+                     {"qonnx_batch", o.qonnx_batch},
                      {"files", result.files},
                      {"output", {{"value", result.graph.output},
                                  {"datatype", result.graph.value(result.graph.output).type.name()},

@@ -28,6 +28,7 @@ struct ExportOptions {
   std::string checkpoint, out;
   std::vector<ExportFormat> formats{ExportFormat::Qonnx, ExportFormat::Int};
   bool backbone_only = false;  // QONNX without the float heads
+  int64_t qonnx_batch = 1;     // QONNX: the static batch dimension (FINN streams frames one by one)
   bool force = false;          // replace an existing non-empty DIR
   // --format hls: folding for this frame rate at this clock, resources on this board.
   double target_fps = 250, clock_mhz = 187.5;

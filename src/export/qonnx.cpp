@@ -13,7 +13,8 @@ namespace {
 
 class QonnxBuilder {
  public:
-  explicit QonnxBuilder(const ExportGraph& g) : g_(g), graph_(model_.mutable_graph()) {
+  QonnxBuilder(const ExportGraph& g, int64_t batch) : g_(g), batch_(batch), graph_(model_.mutable_graph()) {
+    SQ_CHECK(batch >= 1, "export --format qonnx: batch " << batch << " must be at least 1");
     model_.set_ir_version(7);
     model_.set_producer_name("spacequant");
     auto* std_ops = model_.add_opset_import();
@@ -55,13 +56,13 @@ class QonnxBuilder {
   }
 
  private:
-  // A float tensor [N, dims...] with a symbolic batch dimension.
-  static void tensor_info(onnx::ValueInfoProto* v, const std::string& name, const std::vector<int64_t>& dims) {
+  // A float tensor [batch, dims...].
+  void tensor_info(onnx::ValueInfoProto* v, const std::string& name, const std::vector<int64_t>& dims) const {
     v->set_name(name);
     auto* t = v->mutable_type()->mutable_tensor_type();
     t->set_elem_type(onnx::TensorProto::FLOAT);
     auto* shape = t->mutable_shape();
-    shape->add_dim()->set_dim_param("N");
+    shape->add_dim()->set_dim_value(batch_);
     for (int64_t d : dims) shape->add_dim()->set_dim_value(d);
   }
 
@@ -172,6 +173,7 @@ class QonnxBuilder {
   }
 
   const ExportGraph& g_;
+  int64_t batch_;
   onnx::ModelProto model_;
   onnx::GraphProto* graph_;
   std::set<std::string> inits_;
@@ -179,13 +181,13 @@ class QonnxBuilder {
 
 }  // namespace
 
-std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only) {
+std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch) {
   SQ_CHECK(!g.streamlined, "export --format qonnx needs the graph before streamlining");
-  return QonnxBuilder(g).build(backbone_only);
+  return QonnxBuilder(g, batch).build(backbone_only);
 }
 
-void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only) {
-  write_file_atomic(path, qonnx_model_bytes(g, backbone_only));
+void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch) {
+  write_file_atomic(path, qonnx_model_bytes(g, backbone_only, batch));
 }
 
 }  // namespace sq

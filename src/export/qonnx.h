@@ -17,8 +17,10 @@ constexpr const char* kQonnxDomain = "qonnx.custom_op.general";
 
 // `g` is the export graph before streamlining. With `backbone_only` the model ends at
 // the backbone's last quantizer; else GlobalAveragePool, Flatten and the two float Gemm
-// heads follow (outputs "ori_logits", "pos").
-std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only);
-void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only);
+// heads follow (outputs "ori_logits", "pos"). `batch` is the static batch dimension of
+// the graph's input and outputs (>= 1): qonnx's executor and FINN's dataflow builds
+// need a fixed one, and FINN streams one frame at a time (batch 1).
+std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch = 1);
+void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch = 1);
 
 }  // namespace sq

@@ -4,6 +4,7 @@
 // reads its arrays; the CLI refuses a Float32 checkpoint and never leaves a half-written
 // directory.
 #include <gtest/gtest.h>
+#include <onnx/onnx_pb.h>
 #include <torch/torch.h>
 
 #include <cstdio>
@@ -106,6 +107,30 @@ TEST(ExportFiles, QonnxWithBinarizedWeightsUsesBipolarQuant) {
   expect_qonnx_reproduces_fake_quant(m, c, "w1a2");
 }
 
+// Every graph input and output has a static batch dimension (qonnx's executor and FINN
+// need one): 1 by default, the given one otherwise, never a symbolic name.
+TEST(ExportFiles, QonnxHasAStaticBatch) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const sq::ExportGraph g = sq::build_export_graph(*m);
+  for (const int64_t batch : {int64_t{1}, int64_t{4}}) {
+    for (const bool backbone_only : {true, false}) {
+      onnx::ModelProto model;
+      ASSERT_TRUE(model.ParseFromString(sq::qonnx_model_bytes(g, backbone_only, batch)));
+      std::vector<const onnx::ValueInfoProto*> ends;
+      for (const auto& v : model.graph().input()) ends.push_back(&v);
+      for (const auto& v : model.graph().output()) ends.push_back(&v);
+      ASSERT_EQ(ends.size(), backbone_only ? 2u : 3u);
+      for (const auto* v : ends) {
+        const auto& d = v->type().tensor_type().shape().dim(0);
+        EXPECT_FALSE(d.has_dim_param()) << v->name();
+        EXPECT_EQ(d.dim_value(), batch) << v->name();
+      }
+    }
+  }
+  EXPECT_NE(error_of([&] { sq::qonnx_model_bytes(g, true, 0); }).find("batch 0"), std::string::npos);
+}
+
 TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const auto c = small_config();
   auto m = trained_like("paper", c);
@@ -180,6 +205,12 @@ TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
   for (const char* f : {"model.onnx", "int/graph.json", "export.json"}) EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
   const auto meta = nlohmann::json::parse(std::ifstream(out + "/export.json"));
   EXPECT_EQ(meta["output"]["datatype"], "UINT4");
+  EXPECT_EQ(meta["qonnx_batch"], 1);
+  fs::remove_all(out + "5");
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "5 --batch 0");
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find("--batch 0"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out + "5"));
 
   // An existing export is kept unless --force, and --force replaces it whole.
   r = run_cli("export --checkpoint " + ckpt + " --out " + out + " --format int");
