@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "export/from_model.h"
 #include "export/hls/codegen.h"
@@ -130,6 +131,39 @@ TEST(HlsCsim, PaperPipelineIsBitExactAndACorruptedThresholdIsCaught) {
   EXPECT_GT(bad.mismatches, 0);
   ASSERT_FALSE(bad.first_mismatches.empty());
   EXPECT_NE(bad.first_mismatches[0].find("channel 0 "), std::string::npos) << bad.first_mismatches[0];
+}
+
+// What Vitis HLS needs from the generated project, checked on its text: C++14 (the
+// front end Vitis documents), no unit function with static storage (units of one
+// template instance run concurrently in the dataflow region; only the csim-only cycle
+// log in cycles.h is static), and a sliding window whose pipelined loop advances its
+// counters without division or modulo.
+TEST(HlsCsim, GeneratedProjectIsCxx14WithoutStaticStateOrDivisionsInTheWindowLoop) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const Project p = make_project(m, "sq_csim_text", 3000);
+  EXPECT_NE(sq::read_text_file(p.dir + "/hls/CMakeLists.txt").find("CMAKE_CXX_STANDARD 14"), std::string::npos);
+  int headers = 0;
+  for (const auto& e : fs::directory_iterator(p.dir + "/hls/sq_hls")) {
+    ++headers;
+    std::istringstream text(sq::read_text_file(e.path().string()));
+    int line_no = 0;
+    for (std::string line; std::getline(text, line);) {
+      ++line_no;
+      if (e.path().filename() == "cycles.h") continue;
+      for (size_t at = line.find("static"); at != std::string::npos; at = line.find("static", at + 1))
+        EXPECT_TRUE(line.compare(at, 13, "static_assert") == 0 || line.compare(at, 11, "static_cast") == 0)
+            << e.path().filename() << ":" << line_no << ": " << line;
+      EXPECT_EQ(line.find("std::lcm"), std::string::npos) << e.path().filename() << ":" << line_no;
+    }
+  }
+  EXPECT_GE(headers, 6);
+  const std::string window = sq::read_text_file(p.dir + "/hls/sq_hls/sliding_window.h");
+  const size_t loop = window.find("while (");
+  ASSERT_NE(loop, std::string::npos);
+  const std::string body = window.substr(loop, window.find("record_cycles", loop) - loop);
+  EXPECT_EQ(body.find(" / "), std::string::npos) << body;
+  EXPECT_EQ(body.find(" % "), std::string::npos) << body;
 }
 
 TEST(HlsCsim, BinarizedLayersAreBitExact) {

@@ -75,8 +75,9 @@ int main(int argc, char** argv) {
   if (!f) fail("cannot write", argv[3]);
   std::fprintf(f, "{\"frames\": %zu, \"cycles_per_frame\": {", frames);
   bool first = true;
-  for (const auto& [unit, cycles] : sqhls::cycle_log()) {
-    std::fprintf(f, "%s\n  \"%s\": %llu", first ? "" : ",", unit.c_str(), (unsigned long long)(cycles / frames));
+  for (const auto& unit : sqhls::cycle_log()) {  // C++14: no structured bindings
+    std::fprintf(f, "%s\n  \"%s\": %llu", first ? "" : ",", unit.first.c_str(),
+                 (unsigned long long)(unit.second / frames));
     first = false;
   }
   std::fprintf(f, "\n}}\n");

@@ -5,18 +5,20 @@
 
 #include <hls_stream.h>
 
-#include <numeric>
-
 #include "sq_hls/cycles.h"
 #include "sq_hls/packing.h"
 
 namespace sqhls {
 
+// C++11 constexpr: Vitis HLS documents C++14 for its front end, whose <numeric> has no lcm.
+constexpr unsigned gcd_of(unsigned a, unsigned b) { return b == 0 ? a : gcd_of(b, a % b); }
+constexpr unsigned lcm_of(unsigned a, unsigned b) { return a / gcd_of(a, b) * b; }
+
 // IN_W-bit words to OUT_W-bit words, TOTAL_BITS per frame; both widths are whole
 // elements of the same datatype. Works through lcm(IN_W, OUT_W)-bit chunks.
 template <unsigned IN_W, unsigned OUT_W, uint64_t TOTAL_BITS>
 void StreamingDataWidthConverter(hls::stream<ap_uint<IN_W>>& in, hls::stream<ap_uint<OUT_W>>& out, const char* unit) {
-  constexpr unsigned CHUNK = std::lcm(IN_W, OUT_W);
+  constexpr unsigned CHUNK = lcm_of(IN_W, OUT_W);
   static_assert(TOTAL_BITS % CHUNK == 0, "width converter: a frame is not a whole number of chunks");
   constexpr unsigned READS = CHUNK / IN_W, WRITES = CHUNK / OUT_W;
   constexpr unsigned STEPS = READS > WRITES ? READS : WRITES;
