@@ -38,13 +38,14 @@ inline int64_t weight_element(const uint64_t* limbs, unsigned i) {
   return static_cast<int64_t>(raw);
 }
 
-// Copies n bits of src from bit s_lo to dst from bit d_lo, 64 at a time.
-template <int WD, int WS>
-inline void copy_bits(ap_uint<WD>& dst, unsigned d_lo, const ap_uint<WS>& src, unsigned s_lo, unsigned n) {
-  for (unsigned done = 0; done < n;) {
-    const unsigned step = n - done < 64 ? n - done : 64;
+// Copies N bits of src from bit s_lo to dst from bit d_lo in slices of at most 64
+// bits; N is a constant, so the slices are fixed when the loop is unrolled.
+template <unsigned N, int WD, int WS>
+inline void copy_bits(ap_uint<WD>& dst, unsigned d_lo, const ap_uint<WS>& src, unsigned s_lo) {
+  for (unsigned done = 0; done < N; done += 64) {
+#pragma HLS UNROLL
+    const unsigned step = N - done < 64 ? N - done : 64;
     dst(d_lo + done + step - 1, d_lo + done) = src(s_lo + done + step - 1, s_lo + done);
-    done += step;
   }
 }
 

@@ -15,25 +15,30 @@ constexpr unsigned gcd_of(unsigned a, unsigned b) { return b == 0 ? a : gcd_of(b
 constexpr unsigned lcm_of(unsigned a, unsigned b) { return a / gcd_of(a, b) * b; }
 
 // IN_W-bit words to OUT_W-bit words, TOTAL_BITS per frame; both widths are whole
-// elements of the same datatype. Works through lcm(IN_W, OUT_W)-bit chunks.
+// elements of the same datatype. One pipelined loop over lcm(IN_W, OUT_W)-bit chunks,
+// max(reads, writes) steps a chunk: step t reads word t while t < READS and writes word
+// t - (STEPS - WRITES) once t >= STEPS - WRITES. Every write's bits have been read by
+// then (a step reads before it writes), so the clocks counted are the loop's at II=1.
 template <unsigned IN_W, unsigned OUT_W, uint64_t TOTAL_BITS>
 void StreamingDataWidthConverter(hls::stream<ap_uint<IN_W>>& in, hls::stream<ap_uint<OUT_W>>& out, const char* unit) {
   constexpr unsigned CHUNK = lcm_of(IN_W, OUT_W);
   static_assert(TOTAL_BITS % CHUNK == 0, "width converter: a frame is not a whole number of chunks");
   constexpr unsigned READS = CHUNK / IN_W, WRITES = CHUNK / OUT_W;
   constexpr unsigned STEPS = READS > WRITES ? READS : WRITES;
-  uint64_t cycles = 0;
-  for (uint64_t c = 0; c < TOTAL_BITS / CHUNK; ++c) {
-    ap_uint<CHUNK> buffer;
-    for (unsigned r = 0; r < READS; ++r) copy_bits(buffer, r * IN_W, in.read(), 0, IN_W);
-    for (unsigned w = 0; w < WRITES; ++w) {
+  constexpr uint64_t ITERATIONS = TOTAL_BITS / CHUNK * STEPS;
+  ap_uint<CHUNK> buffer = 0;
+  unsigned t = 0;  // step within the chunk
+  for (uint64_t i = 0; i < ITERATIONS; ++i) {
+#pragma HLS PIPELINE II=1
+    if (t < READS) copy_bits<IN_W>(buffer, t * IN_W, in.read(), 0);
+    if (t >= STEPS - WRITES) {
       ap_uint<OUT_W> word;
-      copy_bits(word, 0, buffer, w * OUT_W, OUT_W);
+      copy_bits<OUT_W>(word, 0, buffer, (t - (STEPS - WRITES)) * OUT_W);
       out.write(word);
     }
-    cycles += STEPS;  // one word in or out per clock, reading and writing overlapped
+    t = t + 1 == STEPS ? 0 : t + 1;
   }
-  record_cycles(unit, cycles);
+  record_cycles(unit, ITERATIONS);
 }
 
 template <unsigned W, uint64_t WORDS>
