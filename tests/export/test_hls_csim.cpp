@@ -8,6 +8,8 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <cctype>
+#include <numeric>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -164,6 +166,50 @@ TEST(HlsCsim, GeneratedProjectIsCxx14WithoutStaticStateOrDivisionsInTheWindowLoo
   const std::string body = window.substr(loop, window.find("record_cycles", loop) - loop);
   EXPECT_EQ(body.find(" / "), std::string::npos) << body;
   EXPECT_EQ(body.find(" % "), std::string::npos) << body;
+}
+
+// The widest ap_(u)int in top.cpp (stream words, converter chunks), from its text.
+int64_t widest_in_top(const std::string& dir) {
+  const std::string top = sq::read_text_file(dir + "/hls/top.cpp");
+  int64_t widest = 0;
+  for (size_t at = top.find("ap_uint<"); at != std::string::npos; at = top.find("ap_uint<", at + 1))
+    if (std::isdigit(static_cast<unsigned char>(top[at + 8])))  // not ap_uint<SQ_IN_WIDTH>
+      widest = std::max<int64_t>(widest, std::stoll(top.substr(at + 8)));
+  const std::string dwc = "StreamingDataWidthConverter<";
+  for (size_t at = top.find(dwc); at != std::string::npos; at = top.find(dwc, at + 1)) {
+    const int64_t a = std::stoll(top.substr(at + dwc.size()));
+    const int64_t b = std::stoll(top.substr(top.find(", ", at) + 2));
+    widest = std::max<int64_t>(widest, std::lcm(a, b));
+  }
+  return widest;
+}
+
+// Over 1024 bits (ap_int.h's default maximum) top.h defines AP_INT_MAX_W before
+// including ap_int.h, to exactly the widest width; at or under it, nothing.
+TEST(HlsCsim, WideStreamsDefineApIntMaxWidth) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  for (const double fps : {3000.0, 60000.0}) {
+    SCOPED_TRACE(fps);
+    const Project p = make_project(m, "sq_csim_wide", fps);
+    const int64_t widest = widest_in_top(p.dir);
+    const std::string h = sq::read_text_file(p.dir + "/hls/top.h");
+    const auto design = nlohmann::json::parse(std::ifstream(p.dir + "/hls/design.json"));
+    EXPECT_EQ(design["widest_ap_int"]["bits"].get<int64_t>(), widest);
+    const size_t define = h.find("#define AP_INT_MAX_W " + std::to_string(widest) + "\n");
+    if (widest > 1024) {
+      ASSERT_NE(define, std::string::npos) << h;
+      EXPECT_LT(define, h.find("#include <ap_int.h>"));
+    } else {
+      EXPECT_EQ(h.find("AP_INT_MAX_W"), std::string::npos) << h;
+    }
+    std::printf("%.0f FPS: widest ap_uint %lld bits (%s)\n", fps, static_cast<long long>(widest),
+                design["widest_ap_int"]["what"].get<std::string>().c_str());
+    if (fps > 3000) {
+      EXPECT_GT(widest, 1024) << "the high frame rate should fold wide enough to need the define";
+      expect_csim_matches_engine(p, images_of(c, 1, 23));  // and the wide design is still bit-exact
+    }
+  }
 }
 
 TEST(HlsCsim, BinarizedLayersAreBitExact) {

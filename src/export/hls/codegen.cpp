@@ -2,6 +2,7 @@
 
 #include <cctype>
 #include <cstdio>
+#include <numeric>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -10,6 +11,10 @@
 namespace sq {
 
 namespace {
+
+// ap_(u)int widths: ap_int.h's default maximum, and the most AP_INT_MAX_W may raise it
+// to (Vitis HLS user guide UG1399, "Declaring/Defining ap_[u] Variables").
+constexpr int64_t kDefaultMaxApIntWidth = 1024, kMaxApIntWidth = 4096;
 
 // A C identifier for unit i: "u07_features_3_conv_0_0".
 std::string ident(size_t i, const std::string& name) {
@@ -121,6 +126,7 @@ class PipelineWriter {
     const Node& quant = *g.consumers(g.input).at(0);
     const Value& codes = g.value(quant.output);
     input_ = {"in", in.shape[0], elements_of(codes), in.shape[0] * in.shape[1] * in.shape[2]};
+    note_width(input_.width(), "the top's input stream");
     outputs_["input"] = {input_};
   }
 
@@ -140,6 +146,7 @@ class PipelineWriter {
     }
     design["units"] = units;
     design["converters"] = converters_;
+    design["widest_ap_int"] = {{"bits", widest_}, {"what", widest_what_}};
     design["input"] = {{"shape", g_.value(g_.input).shape}, {"bits", input_.type.bits}, {"signed", input_.type.is_signed},
                        {"elements_per_word", input_.elems}};
     design["output"] = {{"value", g_.output}, {"shape", g_.value(g_.output).shape}, {"bits", output_.type.bits},
@@ -159,7 +166,12 @@ class PipelineWriter {
     const auto& out_shape = g_.value(g_.output).shape;
     std::ostringstream h;
     h << "// The generated pipeline's interface: NHWC pixel streams, elements packed least\n"
-         "// significant first (sq_hls/packing.h).\n#pragma once\n\n#include <ap_int.h>\n#include <hls_stream.h>\n\n"
+         "// significant first (sq_hls/packing.h).\n#pragma once\n\n";
+    if (widest_ > kDefaultMaxApIntWidth)
+      h << "// The widest ap_(u)int here has " << widest_ << " bits (" << widest_what_ << "), over ap_int.h's default\n"
+        << "// maximum of " << kDefaultMaxApIntWidth << ": must be defined before ap_int.h is included.\n"
+        << "#define AP_INT_MAX_W " << widest_ << "\n\n";
+    h << "#include <ap_int.h>\n#include <hls_stream.h>\n\n"
       << "constexpr unsigned SQ_IN_C = " << in_shape[0] << ", SQ_IN_H = " << in_shape[1] << ", SQ_IN_W = " << in_shape[2]
       << ";\nconstexpr unsigned SQ_IN_BITS = " << input_.type.bits << ", SQ_IN_ELEMS = " << input_.elems
       << ", SQ_IN_WIDTH = " << input_.width() << ";\nconstexpr bool SQ_IN_SIGNED = " << (input_.type.is_signed ? "true" : "false")
@@ -176,8 +188,8 @@ class PipelineWriter {
   Stream declare(const std::string& var, const std::string& value, int64_t elems, int64_t depth) {
     const Value& v = g_.value(value);
     Stream s{var, elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
-    decl_ << "  hls::stream<ap_uint<" << s.width() << ">> " << var << "(\"" << var << "\");\n"
-          << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n";
+    declare_stream(var, s.width());
+    decl_ << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n";
     return s;
   }
 
@@ -194,11 +206,26 @@ class PipelineWriter {
     Stream t = s;
     t.var = var;
     t.elems = elems;
-    decl_ << "  hls::stream<ap_uint<" << t.width() << ">> " << var << "(\"" << var << "\");\n";
+    declare_stream(var, t.width());
+    note_width(std::lcm(s.width(), t.width()), "converter " + name + "'s chunk");
     body_ << "  sqhls::StreamingDataWidthConverter<" << s.width() << ", " << t.width() << ", "
           << s.elements_per_frame * s.type.bits << "ull>(" << s.var << ", " << var << ", " << quoted(name) << ");\n";
     converters_.push_back(name);
     return t;
+  }
+
+  void declare_stream(const std::string& var, int64_t width) {
+    decl_ << "  hls::stream<ap_uint<" << width << ">> " << var << "(\"" << var << "\");\n";
+    note_width(width, "stream " + var);
+  }
+
+  // The widest ap_(u)int the design declares: over ap_int.h's default maximum of 1024
+  // bits, top.h defines AP_INT_MAX_W; Vitis HLS takes at most 4096.
+  void note_width(int64_t width, const std::string& what) {
+    SQ_CHECK(width <= kMaxApIntWidth, "HLS: " << what << " needs an ap_uint of " << width << " bits, more than Vitis HLS's "
+                                              "maximum of " << kMaxApIntWidth << " (AP_INT_MAX_W); a lower --target-fps "
+                                              "folds it narrower");
+    if (width > widest_) widest_ = width, widest_what_ = what;
   }
 
   int64_t depth(const std::string& from, const std::string& to) const {
@@ -214,6 +241,7 @@ class PipelineWriter {
       if (u.output == g_.output && copies == 1 && readers.empty()) {
         const Value& v = g_.value(u.output);
         output_ = {"out", elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
+        note_width(output_.width(), "the top's output stream");
         outs.push_back(output_);
         continue;
       }
@@ -247,7 +275,7 @@ class PipelineWriter {
         Stream in = take(u.inputs[0], u.name, window_elems);
         if (u.sliding_window()) {
           const std::string var = "s_" + id + "_window";
-          decl_ << "  hls::stream<ap_uint<" << in.width() << ">> " << var << "(\"" << var << "\");\n";
+          declare_stream(var, in.width());
           body_ << "  sqhls::ConvolutionInputGenerator<" << u.kernel << ", " << u.stride << ", " << u.pad << ", " << u.ifm_h
                 << ", " << u.ifm_w << ", " << u.ofm_h << ", " << u.ofm_w << ", " << u.channels << ", " << window_elems << ", "
                 << in.type.bits << ", " << (vvau ? "true" : "false") << ">(" << in.var << ", " << var << ", "
@@ -337,6 +365,8 @@ class PipelineWriter {
   std::map<std::string, int> taken_;
   Stream input_, output_;
   std::vector<std::string> converters_;
+  int64_t widest_ = 0;
+  std::string widest_what_;
   std::ostringstream decl_, body_, includes_;
 };
 
