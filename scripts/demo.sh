@@ -2,7 +2,7 @@
 # The main job on a small synthetic dataset, end to end: install, build, render a
 # SPEED-layout dataset, then `spacequant study --scale quick`: the paper's pipeline
 # (Float32 training, Int8 QAT, the layer sensitivity sweep, bit allocation, mixed-
-# precision QAT, evaluation with the fake-quant and integer engines, export to QONNX,
+# precision QAT, evaluation (the exact quantized forward and the integer engine), export to QONNX,
 # the integer graph and HLS C++ folded for 250 FPS, C simulation of that C++ on every
 # validation image) into report.md; last, a Kelvins submission of the mixed-precision
 # model through the integer engine, scored. About 11 minutes on 2 cores (after the build).
