@@ -10,11 +10,6 @@ namespace sq {
 
 namespace {
 
-std::vector<double> to_doubles(const torch::Tensor& t) {
-  const auto d = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
-  return {d.data_ptr<double>(), d.data_ptr<double>() + d.numel()};
-}
-
 std::vector<float> to_floats(const torch::Tensor& t) {
   const auto d = t.detach().to(torch::kCPU, torch::kFloat32).contiguous();
   return {d.data_ptr<float>(), d.data_ptr<float>() + d.numel()};

@@ -17,11 +17,6 @@ namespace {
 constexpr auto kChannelsLast = at::MemoryFormat::ChannelsLast;
 constexpr double kFloat32Exact = 16777216.0;  // 2^24: float32 holds every integer up to it
 
-std::vector<double> to_doubles(const torch::Tensor& t) {
-  const auto d = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
-  return {d.data_ptr<double>(), d.data_ptr<double>() + d.numel()};
-}
-
 struct ValueInfo {  // what a value holds, known when the steps are built
   double scale = 1;
   IntRange range;

@@ -1,10 +1,17 @@
 #include "quant/module_index.h"
 
+#include <torch/torch.h>
+
 #include "quant/quant_backbone.h"
 
 namespace sq {
 
 std::string act_quant_name(const LayerInfo& l) { return l.name.substr(0, l.name.rfind('.')) + ".2"; }
+
+std::vector<double> to_doubles(const torch::Tensor& t) {
+  const auto d = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
+  return {d.data_ptr<double>(), d.data_ptr<double>() + d.numel()};
+}
 
 std::string shared_quant_name(int block) { return "features." + std::to_string(block) + ".shared_quant"; }
 

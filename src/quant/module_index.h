@@ -32,6 +32,9 @@ class ModuleIndex {
 // The activation quantizer after a (non-projection) layer's batch norm: ".2" of its
 // Conv2dNormActivation.
 std::string act_quant_name(const LayerInfo& l);
+// A parameter or buffer as float64 values on the host (batch norm, weight scales).
+std::vector<double> to_doubles(const torch::Tensor& t);
+
 // An inverted residual block's shared signed quantizer: "features.N.shared_quant".
 std::string shared_quant_name(int block);
 
