@@ -9,6 +9,7 @@
 
 #include "export/from_model.h"
 #include "export/hls/codegen.h"
+#include "export/hls/finn_config.h"
 #include "export/hls/units.h"
 #include "export/int_format.h"
 #include "export/passes.h"
@@ -26,9 +27,10 @@ std::vector<ExportFormat> parse_export_formats(const std::string& list) {
     if (f == "qonnx") out.push_back(ExportFormat::Qonnx);
     else if (f == "int") out.push_back(ExportFormat::Int);
     else if (f == "hls") out.push_back(ExportFormat::Hls);
-    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int, hls (comma-separated)");
+    else if (f == "finn") out.push_back(ExportFormat::Finn);
+    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int, hls, finn (comma-separated)");
   }
-  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int, hls (comma-separated)");
+  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int, hls, finn (comma-separated)");
   return out;
 }
 
@@ -46,14 +48,33 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   result.graph = streamline(frontend);
 
   const Board board = board_by_name(o.board);  // bad names fail before anything is written
+  SQ_CHECK(o.max_utilization > 0 && o.max_utilization <= 1,
+           "export: --max-utilization " << o.max_utilization << " is not a fraction of the board; allowed: (0, 1]");
   StagedDir dir(o.out, o.force, "export directory");
   nlohmann::json formats = nlohmann::json::array();
   // csim checks the HLS project against the integer graph: hls brings int along.
   std::vector<ExportFormat> wanted = o.formats;
   const auto has = [&](ExportFormat f) { return std::find(wanted.begin(), wanted.end(), f) != wanted.end(); };
   if (has(ExportFormat::Hls) && !has(ExportFormat::Int)) wanted.insert(wanted.begin(), ExportFormat::Int);
+  // hls and finn share one folding and FIFO simulation.
+  auto fold = [&]() {
+    if (!result.folding) {
+      result.folding = solve_folding(dataflow_units(result.graph), o.target_fps, o.clock_mhz, board, o.max_utilization);
+      result.fifos = simulate_fifos(*result.folding);
+    }
+  };
   for (ExportFormat f : wanted) {
-    if (f == ExportFormat::Qonnx) {
+    if (f == ExportFormat::Finn) {
+      fold();
+      const std::string sub = join_path(dir.path(), "finn");
+      std::filesystem::create_directories(sub);
+      write_qonnx(frontend, join_path(sub, "model.onnx"), true, o.qonnx_batch, QonnxInput::Codes);
+      write_json_atomic(join_path(sub, "folding_config.json"),
+                        finn_folding_config(finn_nodes(*result.folding, *result.fifos)));
+      result.files.push_back("finn/model.onnx");
+      result.files.push_back("finn/folding_config.json");
+      formats.push_back("finn");
+    } else if (f == ExportFormat::Qonnx) {
       write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only, o.qonnx_batch);
       result.files.push_back("model.onnx");
       formats.push_back("qonnx");
@@ -66,10 +87,9 @@ ExportResult export_checkpoint(const ExportOptions& o) {
     } else {
       const std::string sub = join_path(dir.path(), "hls");
       std::filesystem::create_directories(sub);
-      result.folding = solve_folding(dataflow_units(result.graph), o.target_fps, o.clock_mhz, board);
-      result.fifos = simulate_fifos(*result.folding);
+      fold();
       nlohmann::json config = folding_config_json(*result.folding);
-      add_fifo_depths(config, *result.fifos);
+      add_fifo_depths(config, *result.fifos, *result.folding);
       write_json_atomic(join_path(sub, "folding.json"), config);
       write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
       result.files.push_back("hls/folding.json");

@@ -3,10 +3,14 @@
 //   DIR/model.onnx      --format qonnx (export/qonnx.h)
 //   DIR/int/            --format int: graph.json + .npy arrays (export/int_format.h)
 //   DIR/hls/            --format hls (with int/, which csim compares against):
-//                       folding.json (FINN folding config), folding.md (per-unit cycles
-//                       and resources, FIFOs) (export/hls/folding.h), and the HLS C++
-//                       project: top.cpp, params/*.h, the sq_hls library, the g++ shim,
-//                       csim_main.cpp, CMakeLists.txt, design.json (export/hls/codegen.h)
+//                       folding.json (the folding by unit), folding.md (per-unit cycles
+//                       and resources, totals against the board, FIFOs)
+//                       (export/hls/folding.h), and the HLS C++ project: top.cpp,
+//                       params/*.h, the sq_hls library, the g++ shim, csim_main.cpp,
+//                       CMakeLists.txt, run_hls.tcl, design.json (export/hls/codegen.h)
+//   DIR/finn/           --format finn: model.onnx (the backbone's QONNX with UINT8 code
+//                       input, no input Quant: what FINN's ConvertQONNXtoFINN takes) and
+//                       folding_config.json (FINN's node names; export/hls/finn_config.h)
 //   DIR/export.json     what was exported: checkpoint, bit widths, formats, files
 #pragma once
 
@@ -20,7 +24,7 @@
 
 namespace sq {
 
-enum class ExportFormat { Qonnx, Int, Hls };
+enum class ExportFormat { Qonnx, Int, Hls, Finn };
 // "qonnx,int" -> formats; errors name the value and what is allowed.
 std::vector<ExportFormat> parse_export_formats(const std::string& list);
 
@@ -33,6 +37,7 @@ struct ExportOptions {
   // --format hls: folding for this frame rate at this clock, resources on this board.
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
+  double max_utilization = 0.85;  // of every resource of the board, in the folding
 };
 
 struct ExportResult {

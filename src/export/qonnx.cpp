@@ -13,7 +13,8 @@ namespace {
 
 class QonnxBuilder {
  public:
-  QonnxBuilder(const ExportGraph& g, int64_t batch) : g_(g), batch_(batch), graph_(model_.mutable_graph()) {
+  QonnxBuilder(const ExportGraph& g, int64_t batch, QonnxInput input)
+      : g_(g), batch_(batch), input_(input), graph_(model_.mutable_graph()) {
     SQ_CHECK(batch >= 1, "export --format qonnx: batch " << batch << " must be at least 1");
     model_.set_ir_version(7);
     model_.set_producer_name("spacequant");
@@ -132,7 +133,24 @@ class QonnxBuilder {
     if (module.size() > proj.size() && module.compare(module.size() - proj.size(), proj.size(), proj) == 0)
       module.resize(module.size() - proj.size());
     std::string x = n.inputs[0];
-    if (!n.quant.is_signed && x != g_.input) {  // after a batch norm: the ReLU it replaces
+    if (x == g_.input && input_ == QonnxInput::Codes) {
+      // FINN's image inputs: integer codes annotated with their datatype (FINN's
+      // finn_datatype annotation, as ModelWrapper.set_tensor_datatype writes it), then
+      // a Mul by the input quantizer's scale, which FINN's streamlining moves into the
+      // first layer's thresholds. For codes the values equal the Quant's output.
+      auto* a = graph_->add_quantization_annotation();
+      a->set_tensor_name(x);
+      auto* kv = a->add_quant_parameter_tensor_names();
+      kv->set_key("finn_datatype");
+      kv->set_value(std::string(n.quant.is_signed ? "INT" : "UINT") + std::to_string(n.quant.bits));
+      node("Mul", n.name, {x, scalar(module + ".scale", n.quant.scale)}, n.output);
+      return;
+    }
+    // Unsigned quantizers as Brevitas' QuantReLU (Relu -> Quant): after a batch norm the
+    // ReLU it replaces; on the graph input an identity (an unsigned Quant clamps negative
+    // values to 0 anyway) that lets FINN's ConvertQONNXtoFINN take it (its identity
+    // handler takes only signed Quants, its ReLU handler unsigned ones).
+    if (!n.quant.is_signed) {
       node("Relu", n.name + ".relu", {x}, n.name + ".relu");
       x = n.name + ".relu";
     }
@@ -174,6 +192,7 @@ class QonnxBuilder {
 
   const ExportGraph& g_;
   int64_t batch_;
+  QonnxInput input_;
   onnx::ModelProto model_;
   onnx::GraphProto* graph_;
   std::set<std::string> inits_;
@@ -181,13 +200,13 @@ class QonnxBuilder {
 
 }  // namespace
 
-std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch) {
+std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch, QonnxInput input) {
   SQ_CHECK(!g.streamlined, "export --format qonnx needs the graph before streamlining");
-  return QonnxBuilder(g, batch).build(backbone_only);
+  return QonnxBuilder(g, batch, input).build(backbone_only);
 }
 
-void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch) {
-  write_file_atomic(path, qonnx_model_bytes(g, backbone_only, batch));
+void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch, QonnxInput input) {
+  write_file_atomic(path, qonnx_model_bytes(g, backbone_only, batch, input));
 }
 
 }  // namespace sq

@@ -20,7 +20,15 @@ constexpr const char* kQonnxDomain = "qonnx.custom_op.general";
 // heads follow (outputs "ori_logits", "pos"). `batch` is the static batch dimension of
 // the graph's input and outputs (>= 1): qonnx's executor and FINN's dataflow builds
 // need a fixed one, and FINN streams one frame at a time (batch 1).
-std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch = 1);
-void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch = 1);
+// The graph input: Float pixels in [0, 1] through the input quantizer as Relu -> Quant
+// (Brevitas' QuantReLU form, what qonnx executes on images; FINN converts it into a
+// MultiThreshold on the float input), or Codes: the input quantizer's integer codes,
+// annotated UINT8 (finn_datatype) and scaled by a Mul, with no quantizer on the graph
+// input: what FINN's dataflow build takes (its image examples' form).
+enum class QonnxInput { Float, Codes };
+std::string qonnx_model_bytes(const ExportGraph& g, bool backbone_only, int64_t batch = 1,
+                              QonnxInput input = QonnxInput::Float);
+void write_qonnx(const ExportGraph& g, const std::string& path, bool backbone_only, int64_t batch = 1,
+                 QonnxInput input = QonnxInput::Float);
 
 }  // namespace sq

@@ -139,7 +139,7 @@ void folding(std::ostringstream& out, const std::string& dir) {
   for (std::string line; std::getline(md, line);)
     if (line.rfind("target", 0) == 0 || line.rfind("estimated on", 0) == 0 || line.rfind("FIFOs", 0) == 0)
       out << "- " << line << "\n";
-  out << "\nPer unit: `export/hls/folding.md`; FINN folding config: `export/hls/folding.json`; HLS C++: "
+  out << "\nPer unit: `export/hls/folding.md`; folding by unit: `export/hls/folding.json`; HLS C++: "
          "`export/hls/top.cpp`.\n\n";
 }
 

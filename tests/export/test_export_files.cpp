@@ -131,6 +131,56 @@ TEST(ExportFiles, QonnxHasAStaticBatch) {
   EXPECT_NE(error_of([&] { sq::qonnx_model_bytes(g, true, 0); }).find("batch 0"), std::string::npos);
 }
 
+// FINN's form of the model (export --format finn): no Quant on the graph input, which
+// carries the input quantizer's codes annotated UINT8 (FINN's finn_datatype) and a Mul
+// by its scale, producing the value the Quant produced; every other node is the float
+// model's, unchanged; batch 1.
+TEST(ExportFiles, FinnModelTakesUint8CodesWithoutAnInputQuant) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const sq::ExportGraph g = sq::build_export_graph(*m);
+  onnx::ModelProto as_float, as_codes;
+  ASSERT_TRUE(as_float.ParseFromString(sq::qonnx_model_bytes(g, true, 1)));
+  ASSERT_TRUE(as_codes.ParseFromString(sq::qonnx_model_bytes(g, true, 1, sq::QonnxInput::Codes)));
+  const auto& fg = as_float.graph();
+  const auto& cg = as_codes.graph();
+  ASSERT_EQ(cg.input_size(), 1);
+  const std::string input = cg.input(0).name();
+  EXPECT_EQ(cg.input(0).type().tensor_type().shape().dim(0).dim_value(), 1);
+  // The float model quantizes its input as QuantReLU: Relu, then the unsigned Quant.
+  ASSERT_EQ(fg.node_size(), cg.node_size() + 1);
+  EXPECT_EQ(fg.node(0).op_type(), "Relu");
+  EXPECT_EQ(fg.node(0).input(0), input);
+  EXPECT_EQ(fg.node(1).op_type(), "Quant");
+  EXPECT_EQ(fg.node(1).input(0), fg.node(0).output(0));
+  for (const auto& n : fg.node()) {  // the input is read by the Relu alone
+    if (&n == &fg.node(0)) continue;
+    EXPECT_EQ(std::find(n.input().begin(), n.input().end(), input), n.input().end()) << n.name();
+  }
+  // The codes model: a Mul by the input scale giving the Quant's output, then the same nodes.
+  const auto& mul = cg.node(0);
+  EXPECT_EQ(mul.op_type(), "Mul");
+  EXPECT_EQ(mul.input(0), input);
+  EXPECT_EQ(mul.output(0), fg.node(1).output(0));
+  const sq::Node& q = *g.consumers(g.input).at(0);
+  bool scale_found = false;
+  for (const auto& t : cg.initializer()) {
+    if (t.name() != mul.input(1)) continue;
+    EXPECT_FLOAT_EQ(t.float_data(0), static_cast<float>(q.quant.scale));
+    scale_found = true;
+  }
+  EXPECT_TRUE(scale_found);
+  for (int i = 1; i < cg.node_size(); ++i) {
+    EXPECT_EQ(cg.node(i).SerializeAsString(), fg.node(i + 1).SerializeAsString()) << cg.node(i).name();
+    EXPECT_EQ(std::find(cg.node(i).input().begin(), cg.node(i).input().end(), input), cg.node(i).input().end());
+  }
+  ASSERT_EQ(cg.quantization_annotation_size(), 1);
+  EXPECT_EQ(cg.quantization_annotation(0).tensor_name(), input);
+  EXPECT_EQ(cg.quantization_annotation(0).quant_parameter_tensor_names(0).key(), "finn_datatype");
+  EXPECT_EQ(cg.quantization_annotation(0).quant_parameter_tensor_names(0).value(), "UINT8");
+  EXPECT_EQ(fg.quantization_annotation_size(), 0);
+}
+
 TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const auto c = small_config();
   auto m = trained_like("paper", c);
@@ -228,15 +278,27 @@ TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
   EXPECT_NE(r.rc, 0);
   EXPECT_NE(r.output.find("'vhdl'"), std::string::npos) << r.output;
 
-  // hls: the folding for a frame rate, as FINN's folding config and a report.
+  // hls,finn: the folding for a frame rate by unit and by FINN node, FINN's model, a report.
   fs::remove_all(out + "3");
-  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "3 --format hls --target-fps 2000");
+  r = run_cli("export --checkpoint " + ckpt + " --out " + out + "3 --format hls,finn --target-fps 2000");
   ASSERT_EQ(r.rc, 0) << r.output;
   EXPECT_NE(r.output.find("target met"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(": fits"), std::string::npos) << r.output;
   const auto folding = nlohmann::json::parse(std::ifstream(out + "3/hls/folding.json"));
   EXPECT_TRUE(folding.contains("Defaults"));
-  EXPECT_EQ(folding["features.18.0"]["op_type"], "MVAU");
+  EXPECT_TRUE(folding["features.18.0"].contains("PE"));
+  EXPECT_FALSE(folding["features.18.0"].contains("op_type"));
   EXPECT_EQ(folding["features.3.add"]["inFIFODepths"].size(), 2u);  // shortcut and branch
+  const auto finn = nlohmann::json::parse(std::ifstream(out + "3/finn/folding_config.json"));
+  EXPECT_TRUE(finn.contains("Defaults") && finn.contains("MVAU_hls_0") && finn.contains("VVAU_hls_0"));
+  EXPECT_TRUE(finn.contains("FMPadding_rtl_0") && finn.contains("ConvolutionInputGenerator_rtl_0"));
+  EXPECT_TRUE(fs::exists(out + "3/finn/model.onnx"));
+  EXPECT_TRUE(fs::exists(out + "3/hls/run_hls.tcl"));
+  fs::remove_all(out + "6");
+  const auto over = run_cli("export --checkpoint " + ckpt + " --out " + out + "6 --format hls --max-utilization 1.5");
+  EXPECT_EQ(over.rc, 1);
+  EXPECT_NE(over.output.find("--max-utilization 1.5"), std::string::npos) << over.output;
+  EXPECT_FALSE(fs::exists(out + "6"));
   EXPECT_NE(r.output.find("FIFOs:"), std::string::npos) << r.output;
   EXPECT_TRUE(fs::exists(out + "3/hls/folding.md"));
   fs::remove_all(out + "4");

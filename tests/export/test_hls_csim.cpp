@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cstdlib>
 #include <numeric>
 #include <filesystem>
 #include <fstream>
@@ -136,15 +137,21 @@ TEST(HlsCsim, PaperPipelineIsBitExactAndACorruptedThresholdIsCaught) {
 }
 
 // What Vitis HLS needs from the generated project, checked on its text: C++14 (the
-// front end Vitis documents), no unit function with static storage (units of one
-// template instance run concurrently in the dataflow region; only the csim-only cycle
-// log in cycles.h is static), and a sliding window whose pipelined loop advances its
-// counters without division or modulo.
-TEST(HlsCsim, GeneratedProjectIsCxx14WithoutStaticStateOrDivisionsInTheWindowLoop) {
+// front end Vitis documents) built without NDEBUG (as Vitis csim, so range checks stay
+// live); no library function with static storage (units of one template instance run
+// concurrently in the dataflow region; only the csim-only cycle log in cycles.h is
+// static); every unit's memories defined read-only in its own function, each
+// partitioned to the width its pipelined loop reads it at and bound to the folding's
+// memory; exact-width parameter types; a sliding window whose pipelined loop advances
+// its counters without division or modulo; a free-running AXI4-Stream top; and the
+// Vitis Tcl with the board's part and the clock.
+TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
   const auto c = small_config();
   auto m = trained_like("paper", c);
   const Project p = make_project(m, "sq_csim_text", 3000);
-  EXPECT_NE(sq::read_text_file(p.dir + "/hls/CMakeLists.txt").find("CMAKE_CXX_STANDARD 14"), std::string::npos);
+  const std::string cmake = sq::read_text_file(p.dir + "/hls/CMakeLists.txt");
+  EXPECT_NE(cmake.find("CMAKE_CXX_STANDARD 14"), std::string::npos);
+  EXPECT_NE(cmake.find("-UNDEBUG"), std::string::npos);
   int headers = 0;
   for (const auto& e : fs::directory_iterator(p.dir + "/hls/sq_hls")) {
     ++headers;
@@ -157,15 +164,72 @@ TEST(HlsCsim, GeneratedProjectIsCxx14WithoutStaticStateOrDivisionsInTheWindowLoo
         EXPECT_TRUE(line.compare(at, 13, "static_assert") == 0 || line.compare(at, 11, "static_cast") == 0)
             << e.path().filename() << ":" << line_no << ": " << line;
       EXPECT_EQ(line.find("std::lcm"), std::string::npos) << e.path().filename() << ":" << line_no;
+      EXPECT_EQ(line.find("uint64_t*"), std::string::npos) << "a 64-bit limb pointer in " << e.path().filename();
     }
   }
-  EXPECT_GE(headers, 6);
+  EXPECT_GE(headers, 7);
+
+  // Each unit with memories: its arrays, their partitions and storage.
+  int units = 0, mvau = 0;
+  for (const sq::FoldedUnit& fu : p.plan.units) {
+    if (!fu.unit.has_thresholds()) continue;
+    SCOPED_TRACE(fu.unit.name);
+    std::string path;
+    for (const auto& e : fs::directory_iterator(p.dir + "/hls/params")) {
+      const std::string text = sq::read_text_file(e.path().string());
+      if (text.find("\"" + fu.unit.name + "\"") != std::string::npos) path = e.path().string();
+    }
+    ASSERT_FALSE(path.empty()) << "no params header calls " << fu.unit.name;
+    const std::string text = sq::read_text_file(path);
+    ++units;
+    const int64_t pe = fu.folding.pe, folds = (fu.unit.kind == sq::UnitKind::MVAU ? fu.unit.mh() : fu.unit.channels) / pe;
+    EXPECT_NE(text.find("inline void run("), std::string::npos);
+    EXPECT_NE(text.find("static const ap_int<"), std::string::npos);
+    EXPECT_NE(text.find("> thresholds[" + std::to_string(pe) + "][" + std::to_string(folds) + "]["), std::string::npos);
+    EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"), std::string::npos);
+    EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"), std::string::npos);
+    EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=increasing complete dim=1\n"), std::string::npos);
+    EXPECT_EQ(text.find("int64_t"), std::string::npos) << "parameters must have their exact width";
+    if (fu.unit.kind == sq::UnitKind::Thresholding) continue;
+    // Weight words of exactly SIMD weights (one bit each when bipolar), one ROM per PE.
+    const int wbits = fu.unit.weight_bits;
+    const int64_t width = fu.folding.simd * wbits;
+    const int64_t tiles = sq::weight_mem_depth(fu.unit, fu.folding);
+    EXPECT_NE(text.find("static const ap_uint<" + std::to_string(width) + "> weights[" + std::to_string(pe) + "][" +
+                        std::to_string(tiles) + "]"),
+              std::string::npos)
+        << text.substr(0, 600);
+    EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"), std::string::npos);
+    EXPECT_NE(text.find(std::string("#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=") +
+                        (fu.folding.block_ram ? "bram" : "lutram")),
+              std::string::npos);
+    mvau += fu.unit.kind == sq::UnitKind::MVAU;
+  }
+  EXPECT_GT(units, 10);
+  EXPECT_GT(mvau, 5);
+
   const std::string window = sq::read_text_file(p.dir + "/hls/sq_hls/sliding_window.h");
   const size_t loop = window.find("while (");
   ASSERT_NE(loop, std::string::npos);
   const std::string body = window.substr(loop, window.find("record_cycles", loop) - loop);
   EXPECT_EQ(body.find(" / "), std::string::npos) << body;
   EXPECT_EQ(body.find(" % "), std::string::npos) << body;
+  // The product's multiplier is bound by the folding's resType in either branch.
+  const std::string packing = sq::read_text_file(p.dir + "/hls/sq_hls/packing.h");
+  EXPECT_NE(packing.find("BIND_OP variable=p op=mul impl=dsp"), std::string::npos);
+  EXPECT_NE(packing.find("BIND_OP variable=p op=mul impl=fabric"), std::string::npos);
+
+  const std::string top = sq::read_text_file(p.dir + "/hls/top.cpp");
+  EXPECT_NE(top.find("#pragma HLS INTERFACE ap_ctrl_none port=return"), std::string::npos);
+  EXPECT_NE(top.find("#pragma HLS INTERFACE axis port=in"), std::string::npos);
+  EXPECT_NE(top.find("#pragma HLS DATAFLOW"), std::string::npos);
+  EXPECT_NE(sq::read_text_file(p.dir + "/hls/top.h").find("ap_axiu<SQ_OUT_AXIS_WIDTH, 0, 0, 0>"), std::string::npos);
+  const std::string tcl = sq::read_text_file(p.dir + "/hls/run_hls.tcl");
+  EXPECT_NE(tcl.find("set_part xczu7ev-ffvc1156-2-e\n"), std::string::npos) << tcl;
+  EXPECT_NE(tcl.find("create_clock -period 5.3333 "), std::string::npos) << tcl;
+  EXPECT_NE(tcl.find("set_top spacequant_top\n"), std::string::npos);
+  EXPECT_NE(tcl.find("-std=c++14"), std::string::npos);
+  EXPECT_EQ(tcl.find("shim"), std::string::npos) << "Vitis brings its own headers";
 }
 
 // The widest ap_(u)int in top.cpp (stream words, converter chunks), from its text.
@@ -210,6 +274,40 @@ TEST(HlsCsim, WideStreamsDefineApIntMaxWidth) {
       expect_csim_matches_engine(p, images_of(c, 1, 23));  // and the wide design is still bit-exact
     }
   }
+}
+
+// The g++ shim checks what Xilinx's headers check in a Vitis csim build (no NDEBUG): a
+// bit range outside the word stops the run, an ap_uint wider than AP_INT_MAX_W does not
+// compile unless the define raises the limit, and hex literals hold their value.
+TEST(HlsShim, ChecksLikeXilinxHeadersWithoutNdebug) {
+  const std::string dir = (fs::temp_directory_path() / "sq_hls_shim").string();
+  fs::remove_all(dir);
+  for (const auto& [path, text] : sq::hls_library_files())
+    if (path.rfind("shim/", 0) == 0) {
+      fs::create_directories(fs::path(dir + "/" + path).parent_path());
+      sq::write_file_atomic(dir + "/" + path, text);
+    }
+  auto build_and_run = [&](const std::string& name, const std::string& code) {
+    sq::write_file_atomic(dir + "/" + name + ".cpp", code);
+    const std::string exe = dir + "/" + name;
+    const std::string compile = "g++ -std=c++14 -UNDEBUG -I" + dir + "/shim " + dir + "/" + name + ".cpp -o " + exe +
+                                " >" + dir + "/" + name + ".log 2>&1";
+    if (std::system(compile.c_str()) != 0) return -1;  // did not compile
+    return std::system((exe + " >>" + dir + "/" + name + ".log 2>&1").c_str()) == 0 ? 0 : 1;
+  };
+  EXPECT_EQ(build_and_run("literal", R"(#include <ap_int.h>
+int main() {
+  const ap_uint<72> w("0xab0000000000000012", 16);
+  return w(7, 0) == 0x12 && w(71, 64) == 0xab && w(63, 8) == 0 ? 0 : 1;
+})"), 0);
+  EXPECT_EQ(build_and_run("range", R"(#include <ap_int.h>
+int main(int argc, char**) {
+  ap_uint<8> w = 3;
+  return int(w(7 + argc, 0));  // bit 8 of an 8-bit word
+})"), 1);
+  EXPECT_EQ(build_and_run("too_wide", "#include <ap_int.h>\nint main() { ap_uint<1100> w = 1; return int(w(0, 0)) - 1; }\n"), -1);
+  EXPECT_EQ(build_and_run("wide", "#define AP_INT_MAX_W 1100\n#include <ap_int.h>\n"
+                                  "int main() { ap_uint<1100> w = 1; return int(w(0, 0)) - 1; }\n"), 0);
 }
 
 TEST(HlsCsim, BinarizedLayersAreBitExact) {

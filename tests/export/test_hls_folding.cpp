@@ -2,12 +2,17 @@
 // every unit, the cheapest legal folding that meets the budget (against brute force),
 // and an impossible target reported with the best frame rate.
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <map>
+#include <set>
 #include <torch/torch.h>
 
 #include <nlohmann/json.hpp>
 
 #include "export/from_model.h"
 #include "export/hls/fifo_sim.h"
+#include "export/hls/finn_config.h"
 #include "export/hls/folding.h"
 #include "export/hls/layer_cost.h"
 #include "export/hls/units.h"
@@ -78,15 +83,30 @@ TEST(CostModel, VvauWorkedExampleWithItsSlidingWindow) {
   u.input_bits = 4;
   u.acc_bits = 11;
   u.output_bits = 4;
-  const sq::Folding f{6, 3, false, true};
-  // mult 3 (2 ceil(7/6) - 1) 7 = 63, adder tree 7 * 5 = 35, acc 11, thresholds
-  // 15 * 11 * ceil(16/64) = 165, comparators 165; weights 96*9/18 = 48 deep (LUTRAM,
-  // 54 wide: 54 LUTs); line buffer 6*4 = 24 bits x 3*10*96/6 = 480 words: 1 BRAM18, + 300.
+  const sq::Folding f{6, 1, false, true};
+  // FINN's VVAU: mult 1 (2 ceil(7/6) - 1) 7 = 21, adder tree 7 (2 - 1) = 7, acc 11,
+  // thresholds 15 * 11 * 16/64 = 41.25 (TMEM = 96/6, no ceil), comparators 165; weights
+  // in block RAM: 18 bits x 96*9/6 = 144 words, 1 BRAM18 (the VVAU table: 32 bits per
+  // BRAM at depth <= 512). Line buffers: k + s = 4 rows of 10*96/6 = 160 words of 24
+  // bits, one BRAM18 each (36 bits wide at <= 512 words), + 300 LUTs.
   const sq::Resources r = sq::unit_resources(u, f);
-  EXPECT_DOUBLE_EQ(r.lut, 300 + 1.1 * 6 * (63 + 35 + 11 + 165 + 165) + 54 + 300);
-  EXPECT_DOUBLE_EQ(r.bram18, 1);
-  // cycles: VVAU 96 * 9 / 18 * 100 = 4800; window 10 * max(10*9*96, 10*96)/6 + 10*3*96/6 = 14880.
+  EXPECT_DOUBLE_EQ(r.lut, 300 + 1.1 * 6 * (21 + 7 + 11 + 41.25 + 165) + 300);
+  EXPECT_DOUBLE_EQ(r.bram18, 1 + 4);
+  // cycles: VVAU 96 * 9 / 6 * 100 = 14400; window 10 * max(10*9*96, 10*96)/6 + 10*3*96/6 = 14880.
   EXPECT_EQ(sq::unit_cycles(u, f), 14880);
+}
+
+// FINN's width-converter and FIFO estimates, by hand.
+TEST(CostModel, ConvertersAndFifosAsFinnPricesThem) {
+  // 24 -> 16 bits: lcm 48; |ceil(log2(24/48))| + 48 = 49, ceil(log2(48/16)) + 16 = 18.
+  EXPECT_DOUBLE_EQ(sq::converter_cost(24, 16).lut, 49 + 18);
+  EXPECT_DOUBLE_EQ(sq::converter_cost(8, 32).lut, 2 + 32);  // |ceil(log2(1/4))| + 32; lcm = out
+  // 100 x 32 bits in SRLs: 2 ceil(log2 100) + ceil(100/32) ceil(32/2) = 14 + 64.
+  EXPECT_DOUBLE_EQ(sq::fifo_cost(32, 100).lut, 14 + 64);
+  EXPECT_DOUBLE_EQ(sq::fifo_cost(32, 100).bram18, 0);
+  // 1000 words deep: block RAM, 2 x 1024x18 blocks side by side, and its counters.
+  EXPECT_DOUBLE_EQ(sq::fifo_cost(32, 1000).bram18, 2);
+  EXPECT_DOUBLE_EQ(sq::fifo_cost(32, 1000).lut, 20);
 }
 
 TEST(Folding, CheapestLegalFoldingThatMeetsTheBudget) {
@@ -102,11 +122,16 @@ TEST(Folding, CheapestLegalFoldingThatMeetsTheBudget) {
   EXPECT_EQ(f.pe * f.simd, 4);
   EXPECT_TRUE(p.meets_target);
   EXPECT_EQ(p.cycles_per_frame, 64 * 32 * 100 / 4);
-  const double chosen = sq::resource_cost(p.units[0].resources, board);
-  for (const sq::Folding& g : sq::legal_foldings(u))
-    if (sq::unit_cycles(u, g) <= p.budget_cycles)
-      EXPECT_GE(sq::resource_cost(sq::unit_resources(u, g), board), chosen)
-          << "PE " << g.pe << " SIMD " << g.simd << " is cheaper and meets the budget";
+  // No folding that meets the budget takes a smaller largest share of the board.
+  auto largest_share = [&](const sq::Resources& r) {
+    return std::max({r.lut / board.capacity.lut, r.bram18 / board.capacity.bram18, r.dsp / board.capacity.dsp});
+  };
+  EXPECT_DOUBLE_EQ(p.utilization, largest_share(p.units[0].resources));
+  for (const sq::Folding& g : sq::legal_foldings(u)) {
+    if (sq::unit_cycles(u, g) > p.budget_cycles) continue;
+    EXPECT_GE(largest_share(sq::unit_resources(u, g)), p.utilization - 1e-12)
+        << "PE " << g.pe << " SIMD " << g.simd << " takes less of the board and meets the budget";
+  }
 }
 
 TEST(Folding, ImpossibleTargetReportsTheBestFrameRate) {
@@ -160,11 +185,130 @@ TEST(Folding, WholeModelFoldsLegallyAndWritesFinnConfig) {
   }
   const nlohmann::json j = sq::folding_config_json(p);
   ASSERT_TRUE(j.contains("Defaults"));
-  EXPECT_EQ(j["features.0.0"]["op_type"], "MVAU");
+  EXPECT_FALSE(j["features.0.0"].contains("op_type"));  // ApplyConfig sets every key as an attribute
   EXPECT_TRUE(j["features.0.0"].contains("SIMD") && j["features.0.0"].contains("resType"));
   EXPECT_EQ(j["features.0.0.swg"]["SIMD"], j["features.0.0"]["SIMD"]);
   EXPECT_EQ(j["features.1.conv.0.0.swg"]["SIMD"], j["features.1.conv.0.0"]["PE"]);  // depthwise: SIMD = PE
   EXPECT_NE(error_of([] { sq::board_by_name("pynq"); }).find("zcu104"), std::string::npos);
+}
+
+// FINN's folding config: node names as FINN's GiveUniqueNodeNames gives them after
+// SpecializeLayers (per op_type, in graph order), each entry only attributes that node
+// type has, with values it allows; padding nodes at their window's SIMD; FIFO depths
+// in the words of the stream FINN puts the FIFO on.
+TEST(FinnConfig, NodeNamesAttributesAndFifoDepthsAsFinnReadsThem) {
+  auto c = small_config();
+  auto m = trained_like("paper", c);
+  const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*m));
+  const sq::FoldingPlan p = sq::solve_folding(sq::dataflow_units(g), 3000, 187.5, sq::board_by_name("zcu104"));
+  const sq::FifoSimulation fifos = sq::simulate_fifos(p);
+  const auto nodes = sq::finn_nodes(p, fifos);
+  const nlohmann::json cfg = sq::finn_folding_config(nodes);
+  ASSERT_TRUE(cfg.contains("Defaults"));
+  // The attributes of each node type (FINN's get_nodeattr_types) this config may set.
+  const std::map<std::string, std::set<std::string>> allowed = {
+      {"MVAU_hls", {"PE", "SIMD", "resType", "mem_mode", "ram_style", "ram_style_thresholds", "inFIFODepths"}},
+      {"VVAU_hls", {"PE", "SIMD", "resType", "mem_mode", "ram_style", "inFIFODepths"}},
+      {"ConvolutionInputGenerator_rtl", {"SIMD", "ram_style", "parallel_window", "inFIFODepths"}},
+      {"FMPadding_rtl", {"SIMD", "inFIFODepths"}},
+      {"Thresholding_rtl", {"PE", "inFIFODepths"}},
+      {"AddStreams_hls", {"PE", "inFIFODepths"}},
+      {"DuplicateStreams_hls", {"PE", "inFIFODepths"}}};
+  std::map<std::string, int> seen;
+  const sq::FinnNode* previous = nullptr;
+  for (const sq::FinnNode& n : nodes) {
+    SCOPED_TRACE(n.name);
+    ASSERT_TRUE(allowed.count(n.op_type));
+    EXPECT_EQ(n.name, n.op_type + "_" + std::to_string(seen[n.op_type]++));
+    ASSERT_TRUE(cfg.contains(n.name));
+    for (const auto& [key, value] : cfg[n.name].items()) EXPECT_TRUE(allowed.at(n.op_type).count(key)) << key;
+    if (cfg[n.name].contains("resType")) {
+      EXPECT_TRUE(cfg[n.name]["resType"] == "lut" || cfg[n.name]["resType"] == "dsp");
+    }
+    if (cfg[n.name].contains("ram_style")) {
+      EXPECT_TRUE(cfg[n.name]["ram_style"] == "block" || cfg[n.name]["ram_style"] == "distributed");
+    }
+    if (n.op_type == "ConvolutionInputGenerator_rtl") {  // after its padding, same SIMD
+      ASSERT_TRUE(previous && previous->op_type == "FMPadding_rtl" && previous->unit == n.unit);
+      EXPECT_EQ(cfg[previous->name]["SIMD"], cfg[n.name]["SIMD"]);
+    }
+    previous = &n;
+  }
+  EXPECT_EQ(seen["MVAU_hls"] + seen["VVAU_hls"], 52);
+  EXPECT_EQ(seen["VVAU_hls"], 17);
+  EXPECT_EQ(seen["FMPadding_rtl"], 18);  // the first conv and every depthwise conv pad
+  EXPECT_EQ(seen["AddStreams_hls"], 10);
+  // The depthwise window streams PE channels: SWG SIMD = VVAU PE; an MVAU's = its SIMD.
+  for (size_t i = 1; i < nodes.size(); ++i) {
+    if (nodes[i - 1].op_type != "ConvolutionInputGenerator_rtl") continue;
+    EXPECT_EQ(cfg[nodes[i - 1].name]["SIMD"], cfg[nodes[i].name][nodes[i].op_type == "VVAU_hls" ? "PE" : "SIMD"]);
+  }
+
+  // Depth by hand: 5 pixels of 24 channels held, read 8 (then 3) channels a word.
+  sq::FoldedUnit reader;
+  reader.unit.kind = sq::UnitKind::MVAU;
+  reader.unit.channels = 24;
+  reader.folding.simd = 8;
+  sq::FifoDepth f;
+  f.depth_tokens = 5;
+  EXPECT_EQ(sq::finn_fifo_depth(f, reader), 15);
+  reader.folding.simd = 3;
+  EXPECT_EQ(sq::finn_fifo_depth(f, reader), 40);
+  reader.unit.kind = sq::UnitKind::VVAU;  // a VVAU's stream is PE channels wide
+  reader.folding.pe = 16;
+  EXPECT_EQ(sq::finn_fifo_depth(f, reader), 8);  // ceil(120 / 16)
+  // Every simulated FIFO lands on its consumer's first FINN node, at its input.
+  int checked = 0;
+  for (const sq::FifoDepth& d : fifos.fifos) {
+    const auto first = std::find_if(nodes.begin(), nodes.end(), [&](const sq::FinnNode& n) { return n.unit == d.to; });
+    ASSERT_NE(first, nodes.end());
+    const auto fu = std::find_if(p.units.begin(), p.units.end(), [&](const sq::FoldedUnit& u) { return u.unit.name == d.to; });
+    const int64_t elems = fu->unit.kind == sq::UnitKind::MVAU ? fu->folding.simd : fu->folding.pe;
+    const int64_t words = (d.depth_tokens * fu->unit.channels + elems - 1) / elems;
+    EXPECT_EQ(cfg[first->name]["inFIFODepths"][d.input].get<int64_t>(), std::max<int64_t>(2, words)) << d.to;
+    ++checked;
+  }
+  EXPECT_GT(checked, 50);
+}
+
+// The paper's design: Mobile-URSONet (width 1.0) at 240x240 with the paper's bit widths,
+// 250 FPS at 187.5 MHz on the ZCU104. The folding meets the target with every resource
+// (units, width converters and FIFOs together) within 85% of the board; a limit it
+// cannot meet is reported with the highest frame rate that fits.
+TEST(Folding, PaperDesignFitsTheZcu104WithHeadroom) {
+  sq::ModelConfig c;
+  c.image_h = c.image_w = 240;
+  c.ori_bins = 4;
+  auto m = trained_like("paper", c);
+  const auto units = sq::dataflow_units(sq::streamline(sq::build_export_graph(*m)));
+  const sq::Board zcu104 = sq::board_by_name("zcu104");
+  const sq::FoldingPlan p = sq::solve_folding(units, 250, 187.5, zcu104);
+  const std::string report = sq::folding_report(p);
+  std::printf("%s", report.substr(report.find("| unit type")).c_str());
+  EXPECT_TRUE(p.meets_target);
+  EXPECT_TRUE(p.fits);
+  EXPECT_LE(p.total.lut, 0.85 * zcu104.capacity.lut);
+  EXPECT_LE(p.total.bram18, 0.85 * zcu104.capacity.bram18);
+  EXPECT_LE(p.total.dsp, 0.85 * zcu104.capacity.dsp);
+  EXPECT_GT(p.converter_count, 0);
+  EXPECT_GT(p.fifo_count, 50);
+  EXPECT_GT(p.fifos.lut + p.fifos.bram18, 0);  // the FIFOs are in the totals
+  EXPECT_NEAR(p.total.lut, p.units_total.lut + p.converters.lut + p.fifos.lut, 1e-6);
+  EXPECT_NE(report.find("fits"), std::string::npos);
+
+  // A frame rate the board cannot hold: the plan says so and names the highest that fits.
+  const sq::FoldingPlan fast = sq::solve_folding(units, 2000, 187.5, zcu104);
+  EXPECT_FALSE(fast.fits && fast.meets_target);
+  EXPECT_GT(fast.max_fitting_fps, 250);
+  EXPECT_LT(fast.max_fitting_fps, 2000);
+  const sq::FoldingPlan at = sq::solve_folding(units, fast.max_fitting_fps, 187.5, zcu104);
+  EXPECT_TRUE(at.fits && at.meets_target) << sq::folding_report(at);
+  EXPECT_NE(sq::folding_report(fast).find("highest frame rate that fits within 85%"), std::string::npos);
+  std::printf("2000 FPS asked: %.1f FPS fit (%s over the limit at 2000)\n", fast.max_fitting_fps, fast.binding.c_str());
+  // A limit no folding meets says so.
+  const sq::FoldingPlan none = sq::solve_folding(units, 250, 187.5, zcu104, 0.05);
+  EXPECT_EQ(none.max_fitting_fps, 0);
+  EXPECT_NE(sq::folding_report(none).find("no frame rate fits within 5%"), std::string::npos);
 }
 
 sq::UnitTiming timing(const std::string& name, std::vector<std::string> inputs, int64_t h, int64_t w,

@@ -27,6 +27,9 @@ std::string ident(size_t i, const std::string& name) {
 
 std::string quoted(const std::string& s) { return "\"" + s + "\""; }
 
+// An AXI4-Stream word holds whole bytes (a DMA's TDATA): the width rounded up to 8.
+int64_t axi_width(int64_t bits) { return (bits + 7) / 8 * 8; }
+
 const Node& node_named(const ExportGraph& g, const std::string& name) {
   for (const Node& n : g.nodes)
     if (n.name == name) return n;
@@ -64,54 +67,92 @@ class ArrayWriter {
   int64_t n_ = 0;
 };
 
-std::string hex(uint64_t v) {
-  char b[24];
-  std::snprintf(b, sizeof b, "0x%llxull", static_cast<unsigned long long>(v));
-  return b;
-}
-
-// Packs `count` weights of `bits` each (BIPOLAR: one bit, 1 for +1) into 64-bit limbs.
-std::vector<uint64_t> pack_weights(const std::vector<int64_t>& w, int bits, bool bipolar) {
+// A W-bit ap_uint literal of `count` weights of `bits` each (BIPOLAR: one bit, 1 for
+// +1), element 0 in the low bits: an integer literal up to 64 bits, else a hex string
+// (ap_uint's (const char*, radix) constructor, as Xilinx's ap_int.h has it).
+std::string weight_word(const std::vector<int64_t>& w, int bits, bool bipolar) {
   const int b = bipolar ? 1 : bits;
-  std::vector<uint64_t> limbs((w.size() * b + 63) / 64, 0);
+  const int64_t width = static_cast<int64_t>(w.size()) * b;
+  std::vector<uint8_t> nibbles((width + 3) / 4, 0);  // least significant first
   for (size_t i = 0; i < w.size(); ++i) {
     const uint64_t raw = bipolar ? (w[i] > 0 ? 1 : 0) : static_cast<uint64_t>(w[i]) & ((uint64_t(1) << b) - 1);
-    const size_t lo = i * b;
-    limbs[lo / 64] |= raw << (lo % 64);
-    if ((lo % 64) + b > 64) limbs[lo / 64 + 1] |= raw >> (64 - lo % 64);
+    for (int k = 0; k < b; ++k)
+      if ((raw >> k) & 1) {
+        const int64_t bit = static_cast<int64_t>(i) * b + k;
+        nibbles[bit / 4] |= static_cast<uint8_t>(1 << (bit % 4));
+      }
   }
-  return limbs;
+  std::string digits;
+  for (auto it = nibbles.rbegin(); it != nibbles.rend(); ++it) digits += "0123456789abcdef"[*it];
+  const size_t first = digits.find_first_not_of('0');
+  digits = first == std::string::npos ? "0" : digits.substr(first);
+  if (width <= 64) return "0x" + digits + "ull";
+  return "ap_uint<" + std::to_string(width) + ">(\"0x" + digits + "\", 16)";
 }
 
-// params/<unit>.h: the weight memory (PE x tiles x limbs), thresholds (PE x folds x
-// levels) and their directions.
-std::string params_header(const std::string& id, const std::string& comment, const std::vector<std::vector<uint64_t>>* weights,
-                          int64_t pe, int64_t tiles, int64_t limbs, const MultiThreshold& mt) {
+// The fewest bits of a signed type holding every threshold of a unit (at least 2).
+int threshold_bits(const MultiThreshold& mt) {
+  int bits = 2;
+  for (const auto& channel : mt.thresholds)
+    for (int64_t t : channel) {
+      const uint64_t magnitude = static_cast<uint64_t>(t < 0 ? ~t : t);  // two's complement: -1 -> 0
+      int b = 1;
+      while (b < 64 && (magnitude >> (b - 1)) != 0) ++b;
+      bits = std::max(bits, b);
+    }
+  return bits;
+}
+
+// The memories of one unit: SIMD-weight words per PE, thresholds per PE, channel fold
+// and level, directions per PE and fold.
+struct UnitMemories {
+  const std::vector<std::string>* weight_words = nullptr;  // [PE][TILES], row-major
+  int64_t weight_width = 0, tiles = 0;
+  bool block_ram = false;
+  const MultiThreshold* thresholds = nullptr;
+};
+
+// params/<unit>.h: the unit as a function of its own, holding its read-only memories as
+// static const arrays (Vitis HLS partitions and binds an array in the function that
+// defines it). Each is partitioned to the width its pipelined loop reads it at: weights
+// one ROM per PE (dimension 1), thresholds one register set per PE and level
+// (dimensions 1 and 3), directions per PE; BIND_STORAGE puts the weight ROMs where the
+// folding's ram_style says (block RAM or LUTRAM), the thresholds in LUTRAM as FINN's
+// cost formula prices them.
+std::string unit_header(const std::string& id, const std::string& comment, const std::string& signature,
+                        int64_t pe, const UnitMemories& m, const std::string& call) {
   std::ostringstream out;
-  out << "// " << comment << "\n#pragma once\n\n#include <cstdint>\n\nnamespace " << id << " {\n\n";
-  if (weights) {
-    out << "static const uint64_t weights[" << pe << "][" << tiles << "][" << limbs << "] = {\n";
+  out << "// " << comment << "\n#pragma once\n\n#include \"sq_hls/mvau.h\"\n#include \"sq_hls/thresholding.h\"\n"
+      << "#include \"sq_hls/vvau.h\"\n\nnamespace " << id << " {\n\ninline void run(" << signature << ") {\n";
+  if (m.weight_words) {
+    out << "  static const ap_uint<" << m.weight_width << "> weights[" << pe << "][" << m.tiles << "] = {\n";
     ArrayWriter a(out);
-    for (const auto& word : *weights)
-      for (uint64_t limb : word) a.add(hex(limb));
-    out << "};\n\n";
+    for (const std::string& word : *m.weight_words) a.add(word);
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"
+        << "#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=" << (m.block_ram ? "bram" : "lutram") << "\n";
   }
+  const MultiThreshold& mt = *m.thresholds;
   const int64_t channels = mt.channels(), folds = channels / pe;
   const int64_t levels = channels ? static_cast<int64_t>(mt.thresholds[0].size()) : 0;
-  out << "static const int64_t thresholds[" << pe << "][" << folds << "][" << levels << "] = {\n";
+  out << "  static const ap_int<" << threshold_bits(mt) << "> thresholds[" << pe << "][" << folds << "][" << levels
+      << "] = {\n";
   {
     ArrayWriter a(out);
     for (int64_t p = 0; p < pe; ++p)
       for (int64_t nf = 0; nf < folds; ++nf)
         for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
   }
-  out << "};\n\nstatic const bool increasing[" << pe << "][" << folds << "] = {\n";
+  out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
+         "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
+         "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n"
+      << "  static const bool increasing[" << pe << "][" << folds << "] = {\n";
   {
     ArrayWriter a(out);
     for (int64_t p = 0; p < pe; ++p)
       for (int64_t nf = 0; nf < folds; ++nf) a.add(mt.increasing[nf * pe + p] ? "true" : "false");
   }
-  out << "};\n\n}  // namespace " << id << "\n";
+  out << "};\n#pragma HLS ARRAY_PARTITION variable=increasing complete dim=1\n" << call << "}\n\n}  // namespace "
+      << id << "\n";
   return out.str();
 }
 
@@ -125,18 +166,22 @@ class PipelineWriter {
     const Value& in = g.value(g.input);
     const Node& quant = *g.consumers(g.input).at(0);
     const Value& codes = g.value(quant.output);
-    input_ = {"in", in.shape[0], elements_of(codes), in.shape[0] * in.shape[1] * in.shape[2]};
-    note_width(input_.width(), "the top's input stream");
+    input_ = {"s_in", in.shape[0], elements_of(codes), in.shape[0] * in.shape[1] * in.shape[2]};
+    declare_stream(input_.var, input_.width());
+    note_width(axi_width(input_.width()), "the top's input stream");
+    body_ << "  sqhls::AxisToStream<" << input_.width() << ", " << axi_width(input_.width()) << ", " << input_.words()
+          << "ull>(in, s_in, \"input.axis\");\n";
     outputs_["input"] = {input_};
   }
 
   void write(std::map<std::string, std::string>& files, nlohmann::json& design) {
+    SQ_CHECK(!plan_.units.empty(), "HLS: the folding plan has no units");
     nlohmann::json units = nlohmann::json::array();
     for (size_t i = 0; i < plan_.units.size(); ++i) {
       const FoldedUnit& fu = plan_.units[i];
       const std::string id = ident(i, fu.unit.name);
       std::vector<std::string> counters{fu.unit.name};
-      unit(fu, id, files, counters);
+      unit(fu, id, counters);
       units.push_back({{"name", fu.unit.name},
                        {"kind", unit_kind_name(fu.unit.kind)},
                        {"pe", fu.folding.pe},
@@ -144,21 +189,28 @@ class PipelineWriter {
                        {"estimated_cycles", fu.cycles},
                        {"counters", counters}});
     }
+    for (const auto& [path, text] : files_) files[path] = text;
+    body_ << "  sqhls::StreamToAxis<" << output_.width() << ", " << axi_width(output_.width()) << ", " << output_.words()
+          << "ull>(s_out, out, \"output.axis\");\n";
     design["units"] = units;
     design["converters"] = converters_;
     design["widest_ap_int"] = {{"bits", widest_}, {"what", widest_what_}};
     design["input"] = {{"shape", g_.value(g_.input).shape}, {"bits", input_.type.bits}, {"signed", input_.type.is_signed},
-                       {"elements_per_word", input_.elems}};
+                       {"elements_per_word", input_.elems}, {"axis_bits", axi_width(input_.width())}};
     design["output"] = {{"value", g_.output}, {"shape", g_.value(g_.output).shape}, {"bits", output_.type.bits},
-                        {"signed", output_.type.is_signed}, {"elements_per_word", output_.elems}};
+                        {"signed", output_.type.is_signed}, {"elements_per_word", output_.elems},
+                        {"axis_bits", axi_width(output_.width())}};
+    design["interface"] = "ap_ctrl_none; AXI4-Stream in and out (TLAST on each frame's last output word)";
 
     std::ostringstream top;
     top << "// The dataflow pipeline: one call per unit, streams between them (generated by\n"
            "// spacequant export --format hls; folding and FIFO depths in folding.json).\n"
-           "#include \"top.h\"\n\n#include \"sq_hls/mvau.h\"\n#include \"sq_hls/sliding_window.h\"\n"
-           "#include \"sq_hls/stream_ops.h\"\n#include \"sq_hls/thresholding.h\"\n#include \"sq_hls/vvau.h\"\n\n"
-        << includes_.str() << "\nvoid spacequant_top(hls::stream<ap_uint<SQ_IN_WIDTH>>& in, hls::stream<ap_uint<SQ_OUT_WIDTH>>& out) {\n"
-        << "#pragma HLS INTERFACE axis port=in\n#pragma HLS INTERFACE axis port=out\n#pragma HLS DATAFLOW\n"
+           "#include \"top.h\"\n\n#include \"sq_hls/axis.h\"\n#include \"sq_hls/sliding_window.h\"\n"
+           "#include \"sq_hls/stream_ops.h\"\n\n"
+        << includes_.str() << "\nvoid spacequant_top(hls::stream<sq_axis_in>& in, hls::stream<sq_axis_out>& out) {\n"
+        << "// Free-running, as FINN's dataflow IPs: no start/done handshake, the streams pace it.\n"
+        << "#pragma HLS INTERFACE ap_ctrl_none port=return\n#pragma HLS INTERFACE axis port=in\n"
+        << "#pragma HLS INTERFACE axis port=out\n#pragma HLS DATAFLOW\n"
         << decl_.str() << "\n" << body_.str() << "}\n";
     files["top.cpp"] = top.str();
 
@@ -171,15 +223,19 @@ class PipelineWriter {
       h << "// The widest ap_(u)int here has " << widest_ << " bits (" << widest_what_ << "), over ap_int.h's default\n"
         << "// maximum of " << kDefaultMaxApIntWidth << ": must be defined before ap_int.h is included.\n"
         << "#define AP_INT_MAX_W " << widest_ << "\n\n";
-    h << "#include <ap_int.h>\n#include <hls_stream.h>\n\n"
+    h << "#include <ap_axi_sdata.h>\n#include <ap_int.h>\n#include <hls_stream.h>\n\n"
       << "constexpr unsigned SQ_IN_C = " << in_shape[0] << ", SQ_IN_H = " << in_shape[1] << ", SQ_IN_W = " << in_shape[2]
       << ";\nconstexpr unsigned SQ_IN_BITS = " << input_.type.bits << ", SQ_IN_ELEMS = " << input_.elems
       << ", SQ_IN_WIDTH = " << input_.width() << ";\nconstexpr bool SQ_IN_SIGNED = " << (input_.type.is_signed ? "true" : "false")
       << ";\nconstexpr unsigned SQ_OUT_C = " << out_shape[0] << ", SQ_OUT_H = " << out_shape[1] << ", SQ_OUT_W = " << out_shape[2]
       << ";\nconstexpr unsigned SQ_OUT_BITS = " << output_.type.bits << ", SQ_OUT_ELEMS = " << output_.elems
       << ", SQ_OUT_WIDTH = " << output_.width() << ";\nconstexpr bool SQ_OUT_SIGNED = "
-      << (output_.type.is_signed ? "true" : "false") << ";\n\n"
-      << "void spacequant_top(hls::stream<ap_uint<SQ_IN_WIDTH>>& in, hls::stream<ap_uint<SQ_OUT_WIDTH>>& out);\n";
+      << (output_.type.is_signed ? "true" : "false") << ";\n"
+      << "// The AXI4-Stream words: the stream word in the low bits, widened to whole bytes.\n"
+      << "constexpr unsigned SQ_IN_AXIS_WIDTH = " << axi_width(input_.width()) << ", SQ_OUT_AXIS_WIDTH = "
+      << axi_width(output_.width()) << ";\ntypedef ap_axiu<SQ_IN_AXIS_WIDTH, 0, 0, 0> sq_axis_in;\n"
+      << "typedef ap_axiu<SQ_OUT_AXIS_WIDTH, 0, 0, 0> sq_axis_out;\n\n"
+      << "void spacequant_top(hls::stream<sq_axis_in>& in, hls::stream<sq_axis_out>& out);\n";
     files["top.h"] = h.str();
   }
 
@@ -189,7 +245,9 @@ class PipelineWriter {
     const Value& v = g_.value(value);
     Stream s{var, elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
     declare_stream(var, s.width());
-    decl_ << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n";
+    decl_ << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n"
+          << "#pragma HLS BIND_STORAGE variable=" << var << " type=fifo impl=" << (depth > kFifoSrlDepth ? "bram" : "srl")
+          << "\n";
     return s;
   }
 
@@ -212,6 +270,17 @@ class PipelineWriter {
           << s.elements_per_frame * s.type.bits << "ull>(" << s.var << ", " << var << ", " << quoted(name) << ");\n";
     converters_.push_back(name);
     return t;
+  }
+
+  // A unit with memories: its function in params/<id>.h, called from the top.
+  void add_unit(const std::string& id, const std::string& comment, const Stream& in, const Stream& out, int64_t pe,
+                const UnitMemories& mem, const std::string& call) {
+    const std::string signature = "hls::stream<ap_uint<" + std::to_string(in.width()) + ">>& in, hls::stream<ap_uint<" +
+                                  std::to_string(out.width()) + ">>& out";
+    if (mem.weight_words) note_width(mem.weight_width, "unit " + id + "'s weight word");
+    files_["params/" + id + ".h"] = unit_header(id, comment, signature, pe, mem, call);
+    includes_ << "#include \"params/" << id << ".h\"\n";
+    body_ << "  " << id << "::run(" << in.var << ", " << out.var << ");\n";
   }
 
   void declare_stream(const std::string& var, int64_t width) {
@@ -240,8 +309,9 @@ class PipelineWriter {
     for (int c = 0; c < copies; ++c) {
       if (u.output == g_.output && copies == 1 && readers.empty()) {
         const Value& v = g_.value(u.output);
-        output_ = {"out", elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
-        note_width(output_.width(), "the top's output stream");
+        output_ = {"s_out", elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
+        declare_stream(output_.var, output_.width());
+        note_width(axi_width(output_.width()), "the top's output stream");
         outs.push_back(output_);
         continue;
       }
@@ -256,8 +326,7 @@ class PipelineWriter {
     return std::to_string(e.bits) + ", " + (e.is_signed ? "true" : "false");
   }
 
-  void unit(const FoldedUnit& fu, const std::string& id, std::map<std::string, std::string>& files,
-            std::vector<std::string>& counters) {
+  void unit(const FoldedUnit& fu, const std::string& id, std::vector<std::string>& counters) {
     const Unit& u = fu.unit;
     const int64_t pe = fu.folding.pe, simd = fu.folding.simd;
     const Elements out_type = elements_of(g_.value(u.output));
@@ -287,7 +356,7 @@ class PipelineWriter {
         const int64_t k2 = u.kernel * u.kernel;
         const int64_t rows = vvau ? u.channels : u.mh(), cols = vvau ? k2 : u.mw();
         const int64_t lanes = simd, nf = rows / pe, sf = cols / lanes;
-        std::vector<std::vector<uint64_t>> words;
+        std::vector<std::string> words;
         words.reserve(pe * nf * sf);
         for (int64_t p = 0; p < pe; ++p)
           for (int64_t f = 0; f < nf; ++f)
@@ -299,43 +368,49 @@ class PipelineWriter {
                 const int64_t index = vvau ? row * k2 + col : row * c.weights_per_channel() + (col % u.channels) * k2 + col / u.channels;
                 w[l] = c.codes.at(index);
               }
-              words.push_back(pack_weights(w, wbits, bipolar));
+              words.push_back(weight_word(w, wbits, bipolar));
             }
-        const int64_t limbs = (lanes * wbits + 63) / 64;
         const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
         // A signed accumulator one bit wider than an unsigned accumulator type.
         const IntType acc = g_.value(conv.output).type;
         const int acc_bits = acc.bits + (acc.is_signed ? 0 : 1);
         std::ostringstream comment;
         comment << u.name << ": " << unit_kind_name(u.kind) << " PE " << pe << " SIMD " << simd << ", weights "
-                << c.weight_type().name() << ", accumulator " << acc.name() << ", output "
+                << c.weight_type().name() << " (" << (fu.folding.block_ram ? "block RAM" : "LUTRAM") << "), multiplies in "
+                << (fu.folding.dsp ? "DSPs" : "LUTs") << ", accumulator " << acc.name() << ", output "
                 << g_.value(u.output).type.name() << " (" << levels << " thresholds per channel)";
-        files["params/" + id + ".h"] = params_header(id, comment.str(), &words, pe, nf * sf, limbs, mt.mt.thresholds);
-        includes_ << "#include \"params/" << id << ".h\"\n";
         produce(u, id, pe, 1);
         const Stream& out = outputs_[u.name][0];
+        std::ostringstream call;
         if (vvau)
-          body_ << "  sqhls::VectorVectorActivate<" << u.channels << ", " << k2 << ", " << pe << ", " << simd;
+          call << "  sqhls::VectorVectorActivate<" << u.channels << ", " << k2 << ", " << pe << ", " << simd;
         else
-          body_ << "  sqhls::MatrixVectorActivate<" << u.mw() << ", " << u.mh() << ", " << simd << ", " << pe;
-        body_ << ", " << pixels << "ull, " << element_args(in.type) << ", " << wbits << ", " << (bipolar ? "true" : "false")
-              << ", " << acc_bits << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset << ">("
-              << in.var << ", " << out.var << ", " << id << "::weights, " << id << "::thresholds, " << id
-              << "::increasing, " << quoted(u.name) << ");\n";
+          call << "  sqhls::MatrixVectorActivate<" << u.mw() << ", " << u.mh() << ", " << simd << ", " << pe;
+        call << ", " << pixels << "ull, " << element_args(in.type) << ", " << wbits << ", " << (bipolar ? "true" : "false")
+             << ", " << (fu.folding.dsp ? "true" : "false") << ", " << acc_bits << ", " << out_type.bits << ", " << levels
+             << ", " << mt.mt.thresholds.out_offset << ">(in, out, weights, thresholds, increasing, " << quoted(u.name)
+             << ");\n";
+        UnitMemories mem;
+        mem.weight_words = &words;
+        mem.weight_width = lanes * wbits;
+        mem.tiles = nf * sf;
+        mem.block_ram = fu.folding.block_ram;
+        mem.thresholds = &mt.mt.thresholds;
+        add_unit(id, comment.str(), in, out, pe, mem, call.str());
         return;
       }
       case UnitKind::Thresholding: {
         const Node& mt = node_named(g_, u.name);
         const Stream in = take(u.inputs[0], u.name, pe);
         const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
-        files["params/" + id + ".h"] =
-            params_header(id, u.name + ": Thresholding PE " + std::to_string(pe), nullptr, pe, 0, 0, mt.mt.thresholds);
-        includes_ << "#include \"params/" << id << ".h\"\n";
         produce(u, id, pe, 1);
-        body_ << "  sqhls::Thresholding<" << u.channels << ", " << pe << ", " << u.ifm_h * u.ifm_w << "ull, "
-              << element_args(in.type) << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset
-              << ">(" << in.var << ", " << outputs_[u.name][0].var << ", " << id << "::thresholds, " << id
-              << "::increasing, " << quoted(u.name) << ");\n";
+        std::ostringstream call;
+        call << "  sqhls::Thresholding<" << u.channels << ", " << pe << ", " << u.ifm_h * u.ifm_w << "ull, "
+             << element_args(in.type) << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset
+             << ">(in, out, thresholds, increasing, " << quoted(u.name) << ");\n";
+        UnitMemories mem;
+        mem.thresholds = &mt.mt.thresholds;
+        add_unit(id, u.name + ": Thresholding PE " + std::to_string(pe), in, outputs_[u.name][0], pe, mem, call.str());
         return;
       }
       case UnitKind::AddStreams: {
@@ -368,7 +443,46 @@ class PipelineWriter {
   int64_t widest_ = 0;
   std::string widest_what_;
   std::ostringstream decl_, body_, includes_;
+  std::map<std::string, std::string> files_;  // params/<unit>.h
 };
+
+// run_hls.tcl: the Vitis HLS project of the generated sources (without shim/: Vitis has
+// its own ap_int.h, hls_stream.h and ap_axi_sdata.h), part and clock from the folding.
+std::string vitis_tcl(const FoldingPlan& plan) {
+  char period[32];
+  std::snprintf(period, sizeof period, "%.4f", 1000.0 / plan.clock_mhz);
+  std::ostringstream t;
+  t << "# Vitis HLS project of the generated pipeline (spacequant export --format hls).\n"
+       "#   vitis_hls -f run_hls.tcl [-tclargs STEP...]     STEP: csim, synth, cosim, export\n"
+       "# (default: csim synth export). csim runs csim_main.cpp on build/run/input.bin, the\n"
+       "# input codes `spacequant csim` last fed the g++ build, and writes vitis_csim/; it is\n"
+       "# skipped when that file is missing. The C++ is C++14, as Vitis HLS documents.\n"
+       "set here [file dirname [file normalize [info script]]]\n"
+       "set steps [expr {[llength $argv] ? $argv : {csim synth export}}]\n"
+       "set cflags \"-std=c++14 -I$here\"\n"
+       "open_project -reset spacequant_hls\n"
+       "set_top spacequant_top\n"
+       "add_files $here/top.cpp -cflags $cflags\n"
+       "add_files -tb $here/csim_main.cpp -cflags $cflags\n"
+       "open_solution -reset solution1 -flow_target vivado\n"
+    << "set_part " << plan.board.part << "\n"
+    << "# " << plan.clock_mhz << " MHz\ncreate_clock -period " << period << " -name default\n"
+    << "if {[lsearch $steps csim] >= 0} {\n"
+       "  set input $here/build/run/input.bin\n"
+       "  if {[file exists $input]} {\n"
+       "    file mkdir $here/vitis_csim\n"
+       "    csim_design -argv \"$input $here/vitis_csim/output.bin $here/vitis_csim/cycles.json\"\n"
+       "  } else {\n"
+       "    puts \"run_hls.tcl: no $input (run spacequant csim first); csim skipped\"\n"
+       "  }\n"
+       "}\n"
+       "if {[lsearch $steps synth] >= 0} { csynth_design }\n"
+       "if {[lsearch $steps cosim] >= 0} { cosim_design -argv \"$here/build/run/input.bin $here/vitis_csim/cosim_output.bin "
+       "$here/vitis_csim/cosim_cycles.json\" }\n"
+       "if {[lsearch $steps export] >= 0} { export_design -format ip_catalog }\n"
+       "exit\n";
+  return t.str();
+}
 
 }  // namespace
 
@@ -384,6 +498,7 @@ std::map<std::string, std::string> generate_hls(const ExportGraph& g, const Fold
                            {"bottleneck", plan.bottleneck}};
   PipelineWriter(g, plan, fifos).write(files, design);
   files["design.json"] = design.dump(2) + "\n";
+  files["run_hls.tcl"] = vitis_tcl(plan);
   return files;
 }
 

@@ -1,6 +1,8 @@
 #include "export/hls/cost_model.h"
 
 #include <cmath>
+#include <cstdlib>
+#include <numeric>
 
 #include "util/error.h"
 
@@ -10,26 +12,23 @@ namespace {
 
 int64_t ceil_div(int64_t a, int64_t b) { return (a + b - 1) / b; }
 
-// Weights deeper than this go to block RAM when block_ram is chosen; FINN keeps smaller
-// memories in LUTs in any case.
-constexpr int64_t kLutramDepth = 128;
-
-// The memory of `width` x `depth` bits: BRAM18s, or LUTs when in LUTRAM.
-Resources memory(int64_t width, int64_t depth, bool block_ram) {
-  Resources r;
-  if (width == 0 || depth == 0) return r;
-  if (block_ram && depth > kLutramDepth)
-    r.bram18 = static_cast<double>(bram18_for(width, depth));
-  else
-    r.lut = static_cast<double>(width * ceil_div(depth, 64));
-  return r;
+// A sliding-window line buffer's BRAM word width at a depth (FINN's HLS generator).
+int64_t line_buffer_bram_width(int64_t depth) {
+  if (depth <= 512) return 36;
+  if (depth <= 1024) return 18;
+  if (depth <= 2048) return 9;
+  if (depth <= 4096) return 4;
+  if (depth <= 8192) return 2;
+  return 1;
 }
+
+int64_t ceil_log2(double x) { return static_cast<int64_t>(std::ceil(std::log2(x))); }
 
 }  // namespace
 
 Board board_by_name(const std::string& name) {
-  if (name == "zcu104") return {"zcu104", {230400, 624, 1728}};
-  if (name == "ultra96") return {"ultra96", {70560, 432, 360}};
+  if (name == "zcu104") return {"zcu104", {230400, 624, 1728, 96}, "xczu7ev-ffvc1156-2-e"};
+  if (name == "ultra96") return {"ultra96", {70560, 432, 360, 0}, "xczu3eg-sbva484-1-e"};
   SQ_FAIL("--board '" << name << "' is not a known board; allowed: zcu104 (230,400 LUT, 624 BRAM18, 1,728 DSP), "
                          "ultra96 (70,560 LUT, 432 BRAM18, 360 DSP)");
 }
@@ -41,6 +40,31 @@ int64_t bram18_for(int64_t width, int64_t depth) {
   if (width <= 9) return ceil_div(depth, 2048) * ceil_div(width, 9);
   if (width <= 18 || depth > 512) return ceil_div(depth, 1024) * ceil_div(width, 18);
   return ceil_div(depth, 512) * ceil_div(width, 36);
+}
+
+int64_t bram18_for_vvau(int64_t width, int64_t depth) {
+  if (width <= 4) return bram18_for(width, depth);
+  if (width <= 8) return ceil_div(depth, 2048) * ceil_div(width, 8);
+  if (width <= 16 || depth > 512) return ceil_div(depth, 1024) * ceil_div(width, 16);
+  return ceil_div(depth, 512) * ceil_div(width, 32);
+}
+
+Resources fifo_cost(int64_t width, int64_t depth) {
+  Resources r;
+  r.lut = 2.0 * static_cast<double>(ceil_log2(static_cast<double>(std::max<int64_t>(depth, 2))));
+  if (depth > kFifoSrlDepth)
+    r.bram18 = static_cast<double>(bram18_for(width, depth));
+  else
+    r.lut += static_cast<double>(ceil_div(depth, 32) * ceil_div(width, 2));
+  return r;
+}
+
+Resources converter_cost(int64_t in, int64_t out) {
+  const int64_t l = std::lcm(in, out);
+  Resources r;
+  if (in != l) r.lut += static_cast<double>(std::llabs(ceil_log2(static_cast<double>(in) / l)) + l);
+  if (l != out) r.lut += static_cast<double>(ceil_log2(static_cast<double>(l) / out) + out);
+  return r;
 }
 
 int64_t weight_mem_depth(const Unit& u, const Folding& f) {
@@ -58,9 +82,12 @@ Resources unit_resources(const Unit& u, const Folding& f) {
   const double P = static_cast<double>(f.pe), Q = static_cast<double>(f.simd);
   const double W = u.weight_bits, A = u.input_bits, B = u.output_bits, acc = u.acc_bits;
   Resources r;
-  // Thresholds and comparators (FINN's thr_luts + comp_luts per PE).
+  // Thresholds and comparators (FINN's thr_luts + comp_luts per PE; the VVAU's without ceil).
   const double levels = std::pow(2.0, B) - 1;
-  const double thr = u.has_thresholds() ? levels * acc * std::ceil(threshold_mem_depth(u, f) / 64.0) : 0;
+  const double tmem = static_cast<double>(threshold_mem_depth(u, f));
+  const double thr = !u.has_thresholds() ? 0
+                     : u.kind == UnitKind::VVAU ? levels * acc * tmem / 64.0
+                                                : levels * acc * std::ceil(tmem / 64.0);
   const double comp = u.has_thresholds() ? levels * acc : 0;
   switch (u.kind) {
     case UnitKind::MVAU:
@@ -68,16 +95,19 @@ Resources unit_resources(const Unit& u, const Folding& f) {
       const double mult = f.dsp ? 0 : Q * (2 * std::ceil((W + A) / 6) - 1) * (W + A);
       const double addertree = (W + A) * (2 * Q - 1);
       r.lut = 300 + 1.1 * P * (mult + addertree + acc + thr + comp);
-      const Resources wmem = memory(f.pe * f.simd * u.weight_bits, weight_mem_depth(u, f), f.block_ram);
-      r.lut += wmem.lut;  // FINN's c2 for LUTRAM weights
-      r.bram18 = wmem.bram18;
+      const int64_t width = f.pe * f.simd * u.weight_bits, depth = weight_mem_depth(u, f);
+      if (f.block_ram)
+        r.bram18 = static_cast<double>(u.kind == UnitKind::VVAU ? bram18_for_vvau(width, depth) : bram18_for(width, depth));
+      else
+        r.lut += static_cast<double>(width * ceil_div(depth, 64));  // FINN's c2: LUTRAM weights
       if (f.dsp) r.dsp = (u.kind == UnitKind::MVAU ? P * Q : P) * std::ceil((W + A) / 48);
       if (u.sliding_window()) {
-        // The sliding-window generator's line buffer: k rows of the input, SIMD wide.
+        // The generator's K + stride line buffers of IFM_W C/SIMD words, SIMD A bits.
         const int64_t simd = u.kind == UnitKind::MVAU ? f.simd : f.pe;
-        const Resources line = memory(simd * u.input_bits, u.kernel * u.ifm_w * u.channels / simd, true);
-        r.lut += 300 + line.lut;
-        r.bram18 += line.bram18;
+        const int64_t line_depth = u.ifm_w * u.channels / simd;
+        r.lut += 300;
+        r.bram18 += static_cast<double>((u.kernel + u.stride) *
+                                        ceil_div(simd * u.input_bits, line_buffer_bram_width(line_depth)));
       }
       break;
     }

@@ -1,17 +1,32 @@
-// FPGA resource estimates of the dataflow units, with FINN's analytical formulas
-// (FINN-R, Blott et al. 2018, as FINN's MVAU / VVAU implement them):
-//   LUT  = 300 + 1.1 P (mult + addertree + acc + thr + comp) + c2, with
-//          mult      = Q (2 ceil((W+A)/6) - 1)(W+A)   (0 when multiplying in DSPs)
-//          addertree = (W+A)(2Q - 1)                  (MVAU; none in the VVAU)
-//          acc       = accumulator bits (the exact accumulator datatype)
-//          thr       = (2^B - 1) acc ceil(TMEM/64),  comp = (2^B - 1) acc,  TMEM = MH/P
-//          c2        = P Q W ceil(WMEM/64) when the weights sit in LUTRAM
-//   BRAM18 by the weight memory's width P Q W and depth WMEM = MW MH/(P Q) (UG573's
-//          RAMB18 aspect ratios); weights of depth <= 128 go to LUTRAM instead;
-//   DSP  = P Q ceil((W+A)/48) (MVAU), P ceil((W+A)/48) (VVAU) when multiplying in DSPs.
-// The sliding-window line buffer is priced by the same memory table (width SIMD A, depth
-// k IFM_W C / SIMD); Thresholding units by the MVAU's threshold terms; AddStreams and
-// DuplicateStreams by a small per-PE adder / register estimate of our own.
+// FPGA resource estimates of the dataflow units, with FINN's analytical formulas (FINN-R,
+// Blott et al. 2018, as FINN v0.10's custom ops implement them; P = PE, Q = SIMD, W / A /
+// B = weight / input / output bits, acc = the exact accumulator bits):
+//   MVAU (MVAU_hls, mem_mode internal_decoupled, ram_style_thresholds distributed:
+//   matrixvectoractivation.py lut_estimation / bram_estimation / dsp_estimation)
+//     LUT  = 300 + 1.1 P (mult + addertree + acc + thr + comp) + c2
+//            mult = Q (2 ceil((W+A)/6) - 1)(W+A) (0 with resType dsp),
+//            addertree = (W+A)(2Q - 1), thr = (2^B - 1) acc ceil(TMEM/64),
+//            comp = (2^B - 1) acc, TMEM = MH/P, c2 = P Q W ceil(WMEM/64) in LUTRAM
+//     BRAM18 = FINN's table of width P Q W by depth WMEM = MW MH/(P Q) (ram_style block)
+//     DSP  = P Q ceil((W+A)/48) with resType dsp
+//   VVAU (vectorvectoractivation.py): the same LUT formula with thr = (2^B - 1) acc
+//     TMEM/64 (no ceil), BRAM18 by its own table (widths 8 / 16 / 32 per BRAM in the
+//     wide rows), DSP = P ceil((W+A)/48)
+//   sliding window: our generator's K + stride line buffers, each IFM_W C/SIMD words of
+//     SIMD A bits in block RAM: FINN's ConvolutionInputGenerator_hls formula, BRAM18 =
+//     (k + s) ceil(SIMD A / rw), rw = 36, 18, 9, 4, 2, 1 for depths up to 512, 1024,
+//     2048, 4096, 8192, more; LUT 300
+//   Thresholding: our unit compares all levels at once, as the MVAU's activation does:
+//     its threshold terms, 300 + 1.1 P (thr + comp) (FINN's Thresholding_rtl is a
+//     binary search and counts only its memory)
+//   AddStreams, DuplicateStreams: FINN has no estimate (0); ours: an adder / register per
+//     PE element, 50 + 1.1 P B (add) or 50 + 1.1 P A (duplicate)
+//   width converter (streamingdatawidthconverter.py): L = lcm(in, out), LUT =
+//     [in != L](|ceil(log2(in/L))| + L) + [L != out](ceil(log2(L/out)) + out)
+//   FIFO (streamingfifo.py, rtl): LUT = 2 ceil(log2 d) + ceil(d/32) ceil(W/2) in SRLs,
+//     or BRAM18 by the table of W by d past kFifoSrlDepth words (impl vivado, block)
+// Weights are ROMs: UltraScale+ URAM holds no initial contents, so none go to URAM
+// (FINN puts weights there only when streamed in at run time).
 #pragma once
 
 #include <cstdint>
@@ -22,11 +37,12 @@
 namespace sq {
 
 struct Resources {
-  double lut = 0, bram18 = 0, dsp = 0;
+  double lut = 0, bram18 = 0, dsp = 0, uram = 0;
   Resources& operator+=(const Resources& o) {
     lut += o.lut;
     bram18 += o.bram18;
     dsp += o.dsp;
+    uram += o.uram;
     return *this;
   }
 };
@@ -34,8 +50,10 @@ struct Resources {
 struct Board {
   std::string name;
   Resources capacity;
+  std::string part;  // the FPGA part, as FINN's board map names it
 };
-// "zcu104" (230,400 LUT, 624 BRAM18, 1,728 DSP) or "ultra96" (70,560, 432, 360);
+// "zcu104" (230,400 LUT, 624 BRAM18, 1,728 DSP, 96 URAM; xczu7ev-ffvc1156-2-e) or
+// "ultra96" (70,560, 432, 360, 0; xczu3eg-sbva484-1-e);
 // errors list the allowed names.
 Board board_by_name(const std::string& name);
 
@@ -46,8 +64,16 @@ struct Folding {
   bool block_ram = false;  // ram_style of the weights: block RAM or LUTRAM (distributed)
 };
 
-// RAMB18s for a memory of `width` bits x `depth` words (FINN's table).
+// RAMB18s for a memory of `width` bits x `depth` words (FINN's table; the VVAU's variant
+// packs 8 / 16 / 32 bits per BRAM in its wide rows).
 int64_t bram18_for(int64_t width, int64_t depth);
+int64_t bram18_for_vvau(int64_t width, int64_t depth);
+
+// FIFOs deeper than this many words go to block RAM (BIND_STORAGE bram), else SRLs.
+constexpr int64_t kFifoSrlDepth = 128;
+Resources fifo_cost(int64_t width_bits, int64_t depth_words);
+// A width converter between in_bits and out_bits words.
+Resources converter_cost(int64_t in_bits, int64_t out_bits);
 
 // Weight memory depth WMEM (0 without weights) and threshold memory depth TMEM.
 int64_t weight_mem_depth(const Unit& u, const Folding& f);

@@ -1,5 +1,7 @@
 #include "export/hls/fifo_sim.h"
 
+#include "export/hls/finn_config.h"
+
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -149,6 +151,7 @@ FifoSimulation simulate_fifos(const std::vector<UnitTiming>& units, int frames, 
       FifoDepth d;
       d.from = u.inputs[k];
       d.to = u.name;
+      d.input = static_cast<int>(k);
       d.depth_tokens = std::max<int64_t>(2, max_occupancy(produced[u.inputs[k]], reads[k]));
       d.depth_words = std::max<int64_t>(2, d.depth_tokens * from.words_per_token);
       d.bits = d.depth_tokens * from.token_bits;
@@ -172,21 +175,20 @@ FifoSimulation simulate_fifos(const FoldingPlan& plan, int frames) {
   return simulate_fifos(units, frames, static_cast<double>(plan.cycles_per_frame) / n_in);
 }
 
-void add_fifo_depths(nlohmann::json& config, const FifoSimulation& sim) {
-  for (const FifoDepth& f : sim.fifos) {
-    SQ_CHECK(config.contains(f.to), "FIFO depths: the folding config has no node '" << f.to << "'");
-    config[f.to]["inFIFODepths"].push_back(f.depth_words);
+void add_fifo_depths(nlohmann::json& config, const FifoSimulation& sim, const FoldingPlan& plan) {
+  for (const FoldedUnit& fu : plan.units) {
+    SQ_CHECK(config.contains(fu.unit.name), "FIFO depths: the folding config has no node '" << fu.unit.name << "'");
+    nlohmann::json depths = nlohmann::json::array();
+    for (size_t k = 0; k < fu.unit.inputs.size(); ++k) depths.push_back(2);
+    for (const FifoDepth& f : sim.fifos)
+      if (f.to == fu.unit.name) depths.at(f.input) = finn_fifo_depth(f, fu);
+    config[fu.unit.name]["inFIFODepths"] = depths;
   }
 }
 
 Resources fifo_resources(const FifoSimulation& sim) {
   Resources r;
-  for (const FifoDepth& f : sim.fifos) {
-    if (f.depth_words > 128)
-      r.bram18 += static_cast<double>(bram18_for(f.width_bits, f.depth_words));
-    else
-      r.lut += static_cast<double>(f.width_bits * ((f.depth_words + 31) / 32));  // SRL32s
-  }
+  for (const FifoDepth& f : sim.fifos) r += fifo_cost(f.width_bits, f.depth_words);
   return r;
 }
 

@@ -36,6 +36,7 @@ UnitTiming unit_timing(const FoldedUnit& fu);
 
 struct FifoDepth {
   std::string from, to;
+  int input = 0;             // which input of `to` it feeds
   int64_t depth_tokens = 2;  // most tokens held, at least 2
   int64_t depth_words = 2;   // in stream words (FINN's FIFO depth)
   int64_t width_bits = 0;    // one stream word
@@ -53,9 +54,10 @@ struct FifoSimulation {
 FifoSimulation simulate_fifos(const std::vector<UnitTiming>& units, int frames, double source_period);
 FifoSimulation simulate_fifos(const FoldingPlan& plan, int frames = 3);
 
-// FIFO depths per consumer in FINN's folding config ("inFIFODepths", one per input) and
-// the FIFOs' memory (block RAM when deeper than 128 words, else LUTRAM) in the report.
-void add_fifo_depths(nlohmann::json& folding_config, const FifoSimulation& sim);
+// FIFO depths per consumer unit in the per-unit folding config ("inFIFODepths", one per
+// input, in the consumer's input words as FINN sizes them: finn_config.h) and the
+// FIFOs' memory (block RAM when deeper than 128 words, else LUTRAM) in the report.
+void add_fifo_depths(nlohmann::json& folding_config, const FifoSimulation& sim, const FoldingPlan& plan);
 Resources fifo_resources(const FifoSimulation& sim);
 std::string fifo_report(const FifoSimulation& sim);
 

@@ -3,13 +3,20 @@
 // resources, under FINN's rules:
 //   MVAU:  MH % PE == 0, MW % SIMD == 0 (and C % SIMD == 0 behind a sliding window),
 //          cycles = (MH/PE)(MW/SIMD) OFM_H OFM_W;
-//   VVAU:  C % PE == 0, k^2 % SIMD == 0, cycles = (C k^2)/(PE SIMD) OFM_H OFM_W, and
+//   VVAU:  C % PE == 0, SIMD 1 (see legal_foldings), cycles = C k^2 / PE OFM_H OFM_W, and
 //          its sliding-window generator's SIMD equals the VVAU's PE;
 //   sliding window: OFM_H max(OFM_W k^2 C, stride IFM_W C)/SIMD + IFM_W k C/SIMD;
 //   Thresholding, AddStreams, DuplicateStreams: C % PE == 0, cycles = (C/PE) H W.
-// "Least resources" is the sum of LUT, BRAM18 and DSP as fractions of the board. A unit
-// that cannot meet the budget gets its fastest folding and the plan says the target is
-// not met, with the frame rate the slowest unit allows.
+// The folding is chosen against the board, for the whole design at once: among every
+// unit's foldings that meet the budget (PE, SIMD, resType, weights in LUTRAM or block
+// RAM), the combination whose totals (units, the width converters between them and the
+// FIFOs the simulation sizes) have the smallest largest utilization of LUT, BRAM18, URAM
+// and DSP. It is found by weighting each resource by how full it is and re-choosing each
+// unit's cheapest weighted folding (multiplicative weights), keeping the best design
+// seen. A design above `max_utilization` of any resource does not fit; a unit that
+// cannot meet the budget gets its fastest folding. In either case the plan reports the
+// highest frame rate at which the design fits and meets its budget (bisection), and why.
+// Padding costs nothing: the sliding window pads in place.
 #pragma once
 
 #include <nlohmann/json_fwd.hpp>
@@ -45,13 +52,27 @@ struct FoldingPlan {
   std::string bottleneck;          // its name
   double fps = 0;                  // clock / cycles_per_frame
   bool meets_target = true;
+  double max_utilization = 0.85;  // the limit, per resource
+  Resources units_total, converters, fifos;  // total = their sum
   Resources total;
+  int converter_count = 0, fifo_count = 0;
+  double utilization = 0;      // the largest fraction of the board any resource takes
+  std::string binding;         // that resource: "LUT", "BRAM18", "URAM" or "DSP"
+  bool fits = true;            // utilization <= max_utilization
+  double max_fitting_fps = 0;  // the highest frame rate that fits and meets its budget
 };
 
-FoldingPlan solve_folding(const std::vector<Unit>& units, double target_fps, double clock_mhz, const Board& board);
+FoldingPlan solve_folding(const std::vector<Unit>& units, double target_fps, double clock_mhz, const Board& board,
+                          double max_utilization = 0.85);
 
-// FINN's folding-config JSON: {"Defaults": {...}, "<node>": {"PE", "SIMD", "ram_style",
-// "resType"}, ...}; sliding-window generators as "<conv>.swg" with their SIMD.
+// Elements per word a unit reads: its SIMD (MVAU) or PE (the others; a VVAU's window
+// streams PE channels).
+int64_t input_elements(const Unit& u, const Folding& f);
+
+// The folding by spacequant unit, in FINN's attribute names (hls/folding.json):
+// {"Defaults": {}, "<layer>": {"PE", "SIMD", "ram_style", "resType"}, ...}; sliding-
+// window generators as "<conv>.swg" with their SIMD. FINN's own node names are in
+// finn_config.h's config.
 nlohmann::json folding_config_json(const FoldingPlan& p);
 // A Markdown table: unit, kind, PE, SIMD, cycles, LUT, BRAM18, DSP; then the totals
 // against the board and the bottleneck.

@@ -3,8 +3,8 @@
 // INPUT.bin: N images of input codes, int32 little-endian, [N][C][H][W] (the integer
 // engine's layout); OUTPUT.bin: the pipeline's output codes, int32, [N][C][h][w];
 // CYCLES.json: each unit's clocks per frame (its pipelined loop's iterations).
-// Each image goes in as an NHWC stream, the top function runs, and every stream must
-// be empty afterwards.
+// Each image goes in as an NHWC stream of AXI4-Stream beats, the top function runs, and
+// every stream must be empty afterwards; TLAST must mark exactly the frame's last beat.
 #include <cstdio>
 #include <cstdlib>
 #include <vector>
@@ -38,14 +38,19 @@ int main(int argc, char** argv) {
 
   std::vector<int32_t> output(frames * out_size);
   for (size_t n = 0; n < frames; ++n) {
-    hls::stream<ap_uint<SQ_IN_WIDTH>> in("input");
-    hls::stream<ap_uint<SQ_OUT_WIDTH>> out("output");
+    hls::stream<sq_axis_in> in("input");
+    hls::stream<sq_axis_out> out("output");
     const int32_t* x = input.data() + n * in_size;
     for (unsigned p = 0; p < SQ_IN_H * SQ_IN_W; ++p) {
       for (unsigned c0 = 0; c0 < SQ_IN_C; c0 += SQ_IN_ELEMS) {
-        ap_uint<SQ_IN_WIDTH> word;
-        for (unsigned e = 0; e < SQ_IN_ELEMS; ++e) sqhls::set_element<SQ_IN_BITS>(word, e, x[(c0 + e) * SQ_IN_H * SQ_IN_W + p]);
-        in.write(word);
+        sq_axis_in beat;
+        beat.data = 0;
+        for (unsigned e = 0; e < SQ_IN_ELEMS; ++e)
+          sqhls::set_element<SQ_IN_BITS>(beat.data, e, x[(c0 + e) * SQ_IN_H * SQ_IN_W + p]);
+        beat.keep = -1;
+        beat.strb = -1;
+        beat.last = p + 1 == SQ_IN_H * SQ_IN_W && c0 + SQ_IN_ELEMS >= SQ_IN_C;
+        in.write(beat);
       }
     }
     spacequant_top(in, out);
@@ -57,9 +62,15 @@ int main(int argc, char** argv) {
                        p * (SQ_OUT_C / SQ_OUT_ELEMS) + c0 / SQ_OUT_ELEMS, out_size / SQ_OUT_ELEMS);
           return 3;
         }
-        const ap_uint<SQ_OUT_WIDTH> word = out.read();
+        const sq_axis_out beat = out.read();
+        const bool last = p + 1 == SQ_OUT_H * SQ_OUT_W && c0 + SQ_OUT_ELEMS >= SQ_OUT_C;
+        if ((beat.last == ap_uint<1>(1)) != last) {
+          std::fprintf(stderr, "csim: frame %zu: output word %u has TLAST %d\n", n,
+                       p * (SQ_OUT_C / SQ_OUT_ELEMS) + c0 / SQ_OUT_ELEMS, last ? 0 : 1);
+          return 3;
+        }
         for (unsigned e = 0; e < SQ_OUT_ELEMS; ++e)
-          y[(c0 + e) * SQ_OUT_H * SQ_OUT_W + p] = int32_t(sqhls::element<SQ_OUT_BITS, SQ_OUT_SIGNED>(word, e));
+          y[(c0 + e) * SQ_OUT_H * SQ_OUT_W + p] = int32_t(sqhls::element<SQ_OUT_BITS, SQ_OUT_SIGNED>(beat.data, e));
       }
     }
     if (!in.empty() || !out.empty()) {

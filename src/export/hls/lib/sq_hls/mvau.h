@@ -3,8 +3,9 @@
 // products, PE rows at a time, SIMD columns per clock, then thresholds them.
 //   weights[PE][TILES] : TILES = (MH / PE)(MW / SIMD) words of SIMD weights; row
 //                        nf PE + pe, columns sf SIMD .. sf SIMD + SIMD - 1 in tile
-//                        nf (MW / SIMD) + sf
+//                        nf (MW / SIMD) + sf; one ROM per PE (dimension 1 partitioned)
 //   thresholds[PE][NF][LEVELS], increasing[PE][NF]: output channel nf PE + pe
+//   DSP: the folding's resType (multiply in DSP slices, else in fabric)
 // Clocks per frame: PIXELS (MH / PE)(MW / SIMD).
 #pragma once
 
@@ -17,15 +18,16 @@
 namespace sqhls {
 
 template <unsigned MW, unsigned MH, unsigned SIMD, unsigned PE, uint64_t PIXELS, int IN_BITS, bool IN_SIGNED,
-          int W_BITS, bool BIPOLAR, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET>
+          int W_BITS, bool BIPOLAR, bool DSP, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET, class T>
 void MatrixVectorActivate(hls::stream<ap_uint<SIMD * IN_BITS>>& in, hls::stream<ap_uint<PE * OUT_BITS>>& out,
-                          const uint64_t (&weights)[PE][(MH / PE) * (MW / SIMD)][limbs_for(SIMD * W_BITS)],
-                          const int64_t (&thresholds)[PE][MH / PE][LEVELS], const bool (&increasing)[PE][MH / PE],
+                          const ap_uint<SIMD * W_BITS> (&weights)[PE][(MH / PE) * (MW / SIMD)],
+                          const T (&thresholds)[PE][MH / PE][LEVELS], const bool (&increasing)[PE][MH / PE],
                           const char* unit) {
   static_assert(MH % PE == 0 && MW % SIMD == 0, "MVAU: PE must divide MH and SIMD must divide MW");
   constexpr unsigned NF = MH / PE, SF = MW / SIMD;
   ap_uint<SIMD * IN_BITS> input[SF];  // the current vector, read once, reused by every row fold
   ap_int<ACC_BITS> acc[PE];
+#pragma HLS ARRAY_PARTITION variable=acc complete
   uint64_t cycles = 0;
   for (uint64_t px = 0; px < PIXELS; ++px) {
     for (unsigned nf = 0; nf < NF; ++nf) {
@@ -36,10 +38,12 @@ void MatrixVectorActivate(hls::stream<ap_uint<SIMD * IN_BITS>>& in, hls::stream<
         for (unsigned pe = 0; pe < PE; ++pe) {
 #pragma HLS UNROLL
           if (sf == 0) acc[pe] = 0;
-          const uint64_t* w = weights[pe][nf * SF + sf];
+          const ap_uint<SIMD * W_BITS> w = weights[pe][nf * SF + sf];
           for (unsigned s = 0; s < SIMD; ++s) {
 #pragma HLS UNROLL
-            acc[pe] += weight_element<W_BITS, BIPOLAR>(w, s) * element<IN_BITS, IN_SIGNED>(input[sf], s);
+            acc[pe] += multiply<W_BITS, IN_BITS, IN_SIGNED>(weight_element<W_BITS, BIPOLAR>(w, s),
+                                                            element<IN_BITS, IN_SIGNED>(input[sf], s),
+                                                            std::integral_constant<bool, DSP>());
           }
         }
         if (sf == SF - 1) write_activated<PE, OUT_BITS, LEVELS, OUT_OFFSET>(acc, thresholds, increasing, nf, out);

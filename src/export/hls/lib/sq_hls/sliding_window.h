@@ -26,6 +26,10 @@ void ConvolutionInputGenerator(hls::stream<ap_uint<SIMD * BITS>>& in, hls::strea
   // The line buffer belongs to this call (one frame), not to the template instance:
   // units of the same shape are concurrent processes of the dataflow region.
   ap_uint<SIMD * BITS> buffer[ROWS][IFM_W][CF];
+  // One block RAM per row (the cost model's K + stride line buffers): a clock writes one
+  // row and reads another.
+#pragma HLS ARRAY_PARTITION variable=buffer complete dim=1
+#pragma HLS BIND_STORAGE variable=buffer type=ram_s2p impl=bram
 #pragma HLS DEPENDENCE variable=buffer inter false
   // Write side: output pixel (oy, ox) and window position (ky, kx, cf); base is
   // (oy STRIDE - PAD) mod ROWS, the buffer slot of the window's first row. Read side:

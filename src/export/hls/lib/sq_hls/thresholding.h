@@ -13,9 +13,9 @@
 namespace sqhls {
 
 template <unsigned C, unsigned PE, uint64_t PIXELS, int IN_BITS, bool IN_SIGNED, int OUT_BITS, int LEVELS,
-          int64_t OUT_OFFSET>
+          int64_t OUT_OFFSET, class T>
 void Thresholding(hls::stream<ap_uint<PE * IN_BITS>>& in, hls::stream<ap_uint<PE * OUT_BITS>>& out,
-                  const int64_t (&thresholds)[PE][C / PE][LEVELS], const bool (&increasing)[PE][C / PE],
+                  const T (&thresholds)[PE][C / PE][LEVELS], const bool (&increasing)[PE][C / PE],
                   const char* unit) {
   static_assert(C % PE == 0, "Thresholding: PE must divide the channels");
   constexpr unsigned NF = C / PE;
@@ -25,8 +25,12 @@ void Thresholding(hls::stream<ap_uint<PE * IN_BITS>>& in, hls::stream<ap_uint<PE
 #pragma HLS PIPELINE II=1
       ++cycles;
       const ap_uint<PE * IN_BITS> x = in.read();
-      int64_t values[PE];
-      for (unsigned pe = 0; pe < PE; ++pe) values[pe] = element<IN_BITS, IN_SIGNED>(x, pe);
+      ap_int<IN_BITS + (IN_SIGNED ? 0 : 1)> values[PE];
+#pragma HLS ARRAY_PARTITION variable=values complete
+      for (unsigned pe = 0; pe < PE; ++pe) {
+#pragma HLS UNROLL
+        values[pe] = element<IN_BITS, IN_SIGNED>(x, pe);
+      }
       write_activated<PE, OUT_BITS, LEVELS, OUT_OFFSET>(values, thresholds, increasing, nf, out);
     }
   }

@@ -1,0 +1,76 @@
+#include "export/hls/finn_config.h"
+
+#include <map>
+
+#include "util/error.h"
+
+namespace sq {
+
+int64_t finn_input_elements(const FoldedUnit& fu) { return input_elements(fu.unit, fu.folding); }
+
+int64_t finn_fifo_depth(const FifoDepth& f, const FoldedUnit& consumer) {
+  const int64_t elems = finn_input_elements(consumer);
+  return std::max<int64_t>(2, (f.depth_tokens * consumer.unit.channels + elems - 1) / elems);
+}
+
+std::vector<FinnNode> finn_nodes(const FoldingPlan& plan, const FifoSimulation& fifos) {
+  std::map<std::string, int> count;  // per op_type, as GiveUniqueNodeNames counts
+  std::vector<FinnNode> nodes;
+  auto add = [&](const std::string& op, const std::string& unit, nlohmann::json attributes) -> FinnNode& {
+    nodes.push_back({op + "_" + std::to_string(count[op]++), op, unit, std::move(attributes)});
+    return nodes.back();
+  };
+  for (const FoldedUnit& fu : plan.units) {
+    const Unit& u = fu.unit;
+    // The unit's input FIFO depths, one per input (the graph input's stays FINN's default).
+    nlohmann::json in_depths = nlohmann::json::array();
+    for (size_t k = 0; k < u.inputs.size(); ++k) in_depths.push_back(2);
+    for (const FifoDepth& f : fifos.fifos)
+      if (f.to == u.name) in_depths.at(f.input) = finn_fifo_depth(f, fu);
+    const nlohmann::json shallow = nlohmann::json::array({2});
+    bool first = true;
+    auto depths = [&]() {
+      const nlohmann::json d = first ? in_depths : shallow;
+      first = false;
+      return d;
+    };
+    const char* ram = fu.folding.block_ram ? "block" : "distributed";
+    const char* res = fu.folding.dsp ? "dsp" : "lut";
+    switch (u.kind) {
+      case UnitKind::MVAU:
+      case UnitKind::VVAU: {
+        const bool vvau = u.kind == UnitKind::VVAU;
+        const int64_t window_simd = finn_input_elements(fu);
+        if (u.sliding_window()) {
+          if (u.pad > 0) add("FMPadding_rtl", u.name, {{"SIMD", window_simd}, {"inFIFODepths", depths()}});
+          add("ConvolutionInputGenerator_rtl", u.name,
+              {{"SIMD", window_simd}, {"ram_style", "block"}, {"parallel_window", 0}, {"inFIFODepths", depths()}});
+        }
+        nlohmann::json a = {{"PE", fu.folding.pe},      {"SIMD", fu.folding.simd},  {"resType", res},
+                            {"mem_mode", "internal_decoupled"}, {"ram_style", ram}, {"inFIFODepths", depths()}};
+        if (!vvau) a["ram_style_thresholds"] = "distributed";  // the VVAU has no such attribute
+        add(vvau ? "VVAU_hls" : "MVAU_hls", u.name, a);
+        break;
+      }
+      case UnitKind::Thresholding:
+        add("Thresholding_rtl", u.name, {{"PE", fu.folding.pe}, {"inFIFODepths", depths()}});
+        break;
+      case UnitKind::AddStreams:
+        add("AddStreams_hls", u.name, {{"PE", fu.folding.pe}, {"inFIFODepths", depths()}});
+        break;
+      case UnitKind::DuplicateStreams:
+        add("DuplicateStreams_hls", u.name, {{"PE", fu.folding.pe}, {"inFIFODepths", depths()}});
+        break;
+    }
+  }
+  return nodes;
+}
+
+nlohmann::json finn_folding_config(const std::vector<FinnNode>& nodes) {
+  nlohmann::json j;
+  j["Defaults"] = nlohmann::json::object();  // ApplyConfig reads it unconditionally
+  for (const FinnNode& n : nodes) j[n.name] = n.attributes;
+  return j;
+}
+
+}  // namespace sq
