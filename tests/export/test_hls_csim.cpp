@@ -11,6 +11,7 @@
 #include <cctype>
 #include <cstdlib>
 #include <numeric>
+#include <regex>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -180,7 +181,12 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
       if (text.find("\"" + fu.unit.name + "\"") != std::string::npos) path = e.path().string();
     }
     ASSERT_FALSE(path.empty()) << "no params header calls " << fu.unit.name;
-    const std::string text = sq::read_text_file(path);
+    const std::string file = sq::read_text_file(path);
+    // What synthesis compiles (the C simulation loads the same values from integers).
+    const size_t synthesis = file.find("#ifdef __SYNTHESIS__\n"), csim = file.find("#else");
+    ASSERT_NE(synthesis, std::string::npos);
+    ASSERT_NE(csim, std::string::npos);
+    const std::string text = file.substr(0, csim) + file.substr(file.find("#endif\n", csim));
     ++units;
     const int64_t pe = fu.folding.pe, folds = (fu.unit.kind == sq::UnitKind::MVAU ? fu.unit.mh() : fu.unit.channels) / pe;
     EXPECT_NE(text.find("inline void run("), std::string::npos);
@@ -224,6 +230,10 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
   EXPECT_NE(top.find("#pragma HLS INTERFACE axis port=in"), std::string::npos);
   EXPECT_NE(top.find("#pragma HLS DATAFLOW"), std::string::npos);
   EXPECT_NE(sq::read_text_file(p.dir + "/hls/top.h").find("ap_axiu<SQ_OUT_AXIS_WIDTH, 0, 0, 0>"), std::string::npos);
+  // The synthesis branch compiles too (with the shim, as C++14).
+  const std::string syntax = "g++ -std=c++14 -fsyntax-only -Wno-unknown-pragmas -D__SYNTHESIS__ -I" + p.dir + "/hls -I" +
+                             p.dir + "/hls/shim " + p.dir + "/hls/top.cpp > " + p.dir + "/synthesis_syntax.log 2>&1";
+  EXPECT_EQ(std::system(syntax.c_str()), 0) << sq::read_text_file(p.dir + "/synthesis_syntax.log");
   const std::string tcl = sq::read_text_file(p.dir + "/hls/run_hls.tcl");
   EXPECT_NE(tcl.find("set_part xczu7ev-ffvc1156-2-e\n"), std::string::npos) << tcl;
   EXPECT_NE(tcl.find("create_clock -period 5.3333 "), std::string::npos) << tcl;
@@ -283,14 +293,15 @@ TEST(HlsShim, ChecksLikeXilinxHeadersWithoutNdebug) {
   const std::string dir = (fs::temp_directory_path() / "sq_hls_shim").string();
   fs::remove_all(dir);
   for (const auto& [path, text] : sq::hls_library_files())
-    if (path.rfind("shim/", 0) == 0) {
+    if (path.rfind("shim/", 0) == 0 || path.rfind("sq_hls/", 0) == 0) {
       fs::create_directories(fs::path(dir + "/" + path).parent_path());
       sq::write_file_atomic(dir + "/" + path, text);
     }
   auto build_and_run = [&](const std::string& name, const std::string& code) {
     sq::write_file_atomic(dir + "/" + name + ".cpp", code);
     const std::string exe = dir + "/" + name;
-    const std::string compile = "g++ -std=c++14 -UNDEBUG -I" + dir + "/shim " + dir + "/" + name + ".cpp -o " + exe +
+    const std::string compile = "g++ -std=c++14 -UNDEBUG -Wno-unknown-pragmas -I" + dir + " -I" + dir + "/shim " + dir +
+                                "/" + name + ".cpp -o " + exe +
                                 " >" + dir + "/" + name + ".log 2>&1";
     if (std::system(compile.c_str()) != 0) return -1;  // did not compile
     return std::system((exe + " >>" + dir + "/" + name + ".log 2>&1").c_str()) == 0 ? 0 : 1;
@@ -305,6 +316,17 @@ int main(int argc, char**) {
   ap_uint<8> w = 3;
   return int(w(7 + argc, 0));  // bit 8 of an 8-bit word
 })"), 1);
+  // The C simulation's ROM copy refuses a threshold its exact-width type cannot hold.
+  const std::string rom = R"(#include "sq_hls/rom.h"
+int main() {
+  static const int64_t values[1][2][1] = {{{-8}, {VALUE}}};
+  static ap_int<4> rom[1][2][1];
+  sqhls::load_rom(rom, values);
+  return int64_t(rom[0][1][0]) == VALUE ? 0 : 1;
+})";
+  auto with_value = [&](const std::string& v) { return std::regex_replace(rom, std::regex("VALUE"), v); };
+  EXPECT_EQ(build_and_run("rom_fits", with_value("7")), 0);
+  EXPECT_EQ(build_and_run("rom_too_wide", with_value("8")), 1);
   EXPECT_EQ(build_and_run("too_wide", "#include <ap_int.h>\nint main() { ap_uint<1100> w = 1; return int(w(0, 0)) - 1; }\n"), -1);
   EXPECT_EQ(build_and_run("wide", "#define AP_INT_MAX_W 1100\n#include <ap_int.h>\n"
                                   "int main() { ap_uint<1100> w = 1; return int(w(0, 0)) - 1; }\n"), 0);

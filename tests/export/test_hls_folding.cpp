@@ -45,6 +45,11 @@ TEST(CostModel, BramTableOfFinn) {
   EXPECT_EQ(sq::bram18_for(10, 300), 1);     // 1024 x 18
   EXPECT_EQ(sq::bram18_for(36, 512), 1);     // 512 x 36
   EXPECT_EQ(sq::bram18_for(128, 576), 8);    // deeper than 512: 1024 x 18 blocks, 8 wide
+  // The VVAU's variant: the same width classes, 8 / 16 / 32 bits per block.
+  EXPECT_EQ(sq::bram18_for_vvau(9, 2048), 2);   // ceil(9 / 8)
+  EXPECT_EQ(sq::bram18_for_vvau(18, 300), 2);   // ceil(18 / 16)
+  EXPECT_EQ(sq::bram18_for_vvau(36, 512), 2);   // ceil(36 / 32)
+  EXPECT_EQ(sq::bram18_for_vvau(4, 5000), 2);   // as the MVAU's below 5 bits
 }
 
 TEST(CostModel, MvauWorkedExample) {
@@ -86,12 +91,12 @@ TEST(CostModel, VvauWorkedExampleWithItsSlidingWindow) {
   const sq::Folding f{6, 1, false, true};
   // FINN's VVAU: mult 1 (2 ceil(7/6) - 1) 7 = 21, adder tree 7 (2 - 1) = 7, acc 11,
   // thresholds 15 * 11 * 16/64 = 41.25 (TMEM = 96/6, no ceil), comparators 165; weights
-  // in block RAM: 18 bits x 96*9/6 = 144 words, 1 BRAM18 (the VVAU table: 32 bits per
-  // BRAM at depth <= 512). Line buffers: k + s = 4 rows of 10*96/6 = 160 words of 24
-  // bits, one BRAM18 each (36 bits wide at <= 512 words), + 300 LUTs.
+  // in block RAM: 18 bits x 96*9/6 = 144 words, 2 BRAM18 (the VVAU table: 16 bits per
+  // block in the 10-18-bit class). Line buffers: k + s = 4 rows of 10*96/6 = 160 words
+  // of 24 bits, one BRAM18 each (36 bits wide at <= 512 words), + 300 LUTs.
   const sq::Resources r = sq::unit_resources(u, f);
   EXPECT_DOUBLE_EQ(r.lut, 300 + 1.1 * 6 * (21 + 7 + 11 + 41.25 + 165) + 300);
-  EXPECT_DOUBLE_EQ(r.bram18, 1 + 4);
+  EXPECT_DOUBLE_EQ(r.bram18, 2 + 4);
   // cycles: VVAU 96 * 9 / 6 * 100 = 14400; window 10 * max(10*9*96, 10*96)/6 + 10*3*96/6 = 14880.
   EXPECT_EQ(sq::unit_cycles(u, f), 14880);
 }

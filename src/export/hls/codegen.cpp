@@ -67,9 +67,8 @@ class ArrayWriter {
   int64_t n_ = 0;
 };
 
-// A W-bit ap_uint literal of `count` weights of `bits` each (BIPOLAR: one bit, 1 for
-// +1), element 0 in the low bits: an integer literal up to 64 bits, else a hex string
-// (ap_uint's (const char*, radix) constructor, as Xilinx's ap_int.h has it).
+// The hex digits (most significant first, width / 4 rounded up) of a word of `count`
+// weights of `bits` each (BIPOLAR: one bit, 1 for +1), element 0 in the low bits.
 std::string weight_word(const std::vector<int64_t>& w, int bits, bool bipolar) {
   const int b = bipolar ? 1 : bits;
   const int64_t width = static_cast<int64_t>(w.size()) * b;
@@ -84,10 +83,27 @@ std::string weight_word(const std::vector<int64_t>& w, int bits, bool bipolar) {
   }
   std::string digits;
   for (auto it = nibbles.rbegin(); it != nibbles.rend(); ++it) digits += "0123456789abcdef"[*it];
+  return digits;
+}
+
+// The word's literal in the ap_uint<width> ROM: an integer up to 64 bits, else a hex string.
+std::string word_literal(const std::string& digits, int64_t width) {
   const size_t first = digits.find_first_not_of('0');
-  digits = first == std::string::npos ? "0" : digits.substr(first);
-  if (width <= 64) return "0x" + digits + "ull";
-  return "ap_uint<" + std::to_string(width) + ">(\"0x" + digits + "\", 16)";
+  const std::string d = first == std::string::npos ? "0" : digits.substr(first);
+  if (width <= 64) return "0x" + d + "ull";
+  return "ap_uint<" + std::to_string(width) + ">(\"0x" + d + "\", 16)";
+}
+
+// The word as 64-bit limbs, low limb first (the C simulation's copy).
+std::vector<std::string> word_limbs(const std::string& digits) {
+  std::vector<std::string> limbs;
+  for (size_t end = digits.size(); end > 0; end = end > 16 ? end - 16 : 0) {
+    const size_t begin = end > 16 ? end - 16 : 0;
+    const std::string d = digits.substr(begin, end - begin);
+    const size_t first = d.find_first_not_of('0');
+    limbs.push_back("0x" + (first == std::string::npos ? std::string("0") : d.substr(first)) + "ull");
+  }
+  return limbs;
 }
 
 // The fewest bits of a signed type holding every threshold of a unit (at least 2).
@@ -118,33 +134,67 @@ struct UnitMemories {
 // one ROM per PE (dimension 1), thresholds one register set per PE and level
 // (dimensions 1 and 3), directions per PE; BIND_STORAGE puts the weight ROMs where the
 // folding's ram_style says (block RAM or LUTRAM), the thresholds in LUTRAM as FINN's
-// cost formula prices them.
+// cost formula prices them. Synthesis (__SYNTHESIS__) sees those exact-width ROMs; the
+// C simulation loads the same values once from constant-initialized integer arrays,
+// each checked to fit the ROM's type: with Xilinx's ap_int.h (no constexpr
+// constructors) g++ would otherwise compile one initializer call per word, minutes for
+// a small design.
 std::string unit_header(const std::string& id, const std::string& comment, const std::string& signature,
                         int64_t pe, const UnitMemories& m, const std::string& call) {
   std::ostringstream out;
-  out << "// " << comment << "\n#pragma once\n\n#include \"sq_hls/mvau.h\"\n#include \"sq_hls/thresholding.h\"\n"
-      << "#include \"sq_hls/vvau.h\"\n\nnamespace " << id << " {\n\ninline void run(" << signature << ") {\n";
-  if (m.weight_words) {
-    out << "  static const ap_uint<" << m.weight_width << "> weights[" << pe << "][" << m.tiles << "] = {\n";
-    ArrayWriter a(out);
-    for (const std::string& word : *m.weight_words) a.add(word);
-    out << "};\n#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"
-        << "#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=" << (m.block_ram ? "bram" : "lutram") << "\n";
-  }
+  out << "// " << comment << "\n#pragma once\n\n#include \"sq_hls/mvau.h\"\n#include \"sq_hls/rom.h\"\n"
+      << "#include \"sq_hls/thresholding.h\"\n#include \"sq_hls/vvau.h\"\n\nnamespace " << id
+      << " {\n\ninline void run(" << signature << ") {\n";
   const MultiThreshold& mt = *m.thresholds;
   const int64_t channels = mt.channels(), folds = channels / pe;
   const int64_t levels = channels ? static_cast<int64_t>(mt.thresholds[0].size()) : 0;
-  out << "  static const ap_int<" << threshold_bits(mt) << "> thresholds[" << pe << "][" << folds << "][" << levels
-      << "] = {\n";
-  {
-    ArrayWriter a(out);
+  const std::string weights_dims = "[" + std::to_string(pe) + "][" + std::to_string(m.tiles) + "]";
+  const std::string threshold_dims = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "][" +
+                                     std::to_string(levels) + "]";
+  const std::string weight_type = "ap_uint<" + std::to_string(m.weight_width) + ">";
+  const std::string threshold_type = "ap_int<" + std::to_string(threshold_bits(mt)) + ">";
+  auto thresholds = [&](ArrayWriter& a) {
     for (int64_t p = 0; p < pe; ++p)
       for (int64_t nf = 0; nf < folds; ++nf)
         for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
+  };
+  out << "#ifdef __SYNTHESIS__\n";
+  if (m.weight_words) {
+    out << "  static const " << weight_type << " weights" << weights_dims << " = {\n";
+    ArrayWriter a(out);
+    for (const std::string& word : *m.weight_words) a.add(word_literal(word, m.weight_width));
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"
+        << "#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=" << (m.block_ram ? "bram" : "lutram") << "\n";
+  }
+  out << "  static const " << threshold_type << " thresholds" << threshold_dims << " = {\n";
+  {
+    ArrayWriter a(out);
+    thresholds(a);
   }
   out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
          "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
          "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n"
+         "#else  // C simulation: the same values, loaded once\n";
+  if (m.weight_words) {
+    const int64_t limbs = (m.weight_width + 63) / 64;
+    out << "  static const uint64_t weight_limbs" << weights_dims << "[" << limbs << "] = {\n";
+    ArrayWriter a(out);
+    for (const std::string& word : *m.weight_words) {
+      std::vector<std::string> l = word_limbs(word);
+      l.resize(limbs, "0x0ull");
+      for (const std::string& limb : l) a.add(limb);
+    }
+    out << "};\n  static " << weight_type << " weights" << weights_dims << ";\n"
+        << "  static const bool weights_loaded = sqhls::load_rom(weights, weight_limbs);\n  (void)weights_loaded;\n";
+  }
+  out << "  static const int64_t threshold_values" << threshold_dims << " = {\n";
+  {
+    ArrayWriter a(out);
+    thresholds(a);
+  }
+  out << "};\n  static " << threshold_type << " thresholds" << threshold_dims << ";\n"
+      << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_values);\n"
+      << "  (void)thresholds_loaded;\n#endif\n"
       << "  static const bool increasing[" << pe << "][" << folds << "] = {\n";
   {
     ArrayWriter a(out);

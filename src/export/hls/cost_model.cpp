@@ -42,10 +42,12 @@ int64_t bram18_for(int64_t width, int64_t depth) {
   return ceil_div(depth, 512) * ceil_div(width, 36);
 }
 
+// FINN's VVAU keeps the MVAU table's width classes but divides by 8 / 16 / 32
+// (vectorvectoractivation.py bram_estimation).
 int64_t bram18_for_vvau(int64_t width, int64_t depth) {
   if (width <= 4) return bram18_for(width, depth);
-  if (width <= 8) return ceil_div(depth, 2048) * ceil_div(width, 8);
-  if (width <= 16 || depth > 512) return ceil_div(depth, 1024) * ceil_div(width, 16);
+  if (width <= 9) return ceil_div(depth, 2048) * ceil_div(width, 8);
+  if (width <= 18 || depth > 512) return ceil_div(depth, 1024) * ceil_div(width, 16);
   return ceil_div(depth, 512) * ceil_div(width, 32);
 }
 
