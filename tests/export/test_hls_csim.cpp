@@ -137,6 +137,20 @@ TEST(HlsCsim, PaperPipelineIsBitExactAndACorruptedThresholdIsCaught) {
   EXPECT_NE(bad.first_mismatches[0].find("channel 0 "), std::string::npos) << bad.first_mismatches[0];
 }
 
+// Thresholds in block RAM (one word of all levels per PE and fold, the folding's
+// ram_style_thresholds block) give the same codes, for every unit that has them.
+TEST(HlsCsim, ThresholdsInBlockRamAreBitExact) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  Project p = make_project(m, "sq_csim_thr_bram", 3000);
+  int forced = 0;
+  for (auto& fu : p.plan.units)
+    if (fu.unit.has_thresholds()) fu.folding.thresholds_block_ram = true, ++forced;
+  write_hls(p, p.graph);
+  EXPECT_GT(forced, 50);
+  expect_csim_matches_engine(p, images_of(c, 2, 22));
+}
+
 // What Vitis HLS needs from the generated project, checked on its text: C++14 (the
 // front end Vitis documents) built without NDEBUG (as Vitis csim, so range checks stay
 // live); no library function with static storage (units of one template instance run
@@ -171,7 +185,7 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
   EXPECT_GE(headers, 7);
 
   // Each unit with memories: its arrays, their partitions and storage.
-  int units = 0, mvau = 0;
+  int units = 0, mvau = 0, packed = 0;
   for (const sq::FoldedUnit& fu : p.plan.units) {
     if (!fu.unit.has_thresholds()) continue;
     SCOPED_TRACE(fu.unit.name);
@@ -190,10 +204,17 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
     ++units;
     const int64_t pe = fu.folding.pe, folds = (fu.unit.kind == sq::UnitKind::MVAU ? fu.unit.mh() : fu.unit.channels) / pe;
     EXPECT_NE(text.find("inline void run("), std::string::npos);
-    EXPECT_NE(text.find("static const ap_int<"), std::string::npos);
-    EXPECT_NE(text.find("> thresholds[" + std::to_string(pe) + "][" + std::to_string(folds) + "]["), std::string::npos);
     EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"), std::string::npos);
-    EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"), std::string::npos);
+    if (fu.folding.thresholds_block_ram) {  // one word of all levels per PE and fold, in block RAM
+      ++packed;
+      EXPECT_NE(text.find("> thresholds[" + std::to_string(pe) + "][" + std::to_string(folds) + "] = {"), std::string::npos);
+      EXPECT_NE(text.find("#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=bram\n"), std::string::npos);
+      EXPECT_EQ(text.find("variable=thresholds complete dim=3"), std::string::npos);
+    } else {
+      EXPECT_NE(text.find("static const ap_int<"), std::string::npos);
+      EXPECT_NE(text.find("> thresholds[" + std::to_string(pe) + "][" + std::to_string(folds) + "]["), std::string::npos);
+      EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"), std::string::npos);
+    }
     EXPECT_NE(text.find("#pragma HLS ARRAY_PARTITION variable=increasing complete dim=1\n"), std::string::npos);
     EXPECT_EQ(text.find("int64_t"), std::string::npos) << "parameters must have their exact width";
     if (fu.unit.kind == sq::UnitKind::Thresholding) continue;
@@ -213,6 +234,7 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
   }
   EXPECT_GT(units, 10);
   EXPECT_GT(mvau, 5);
+  std::printf("%d of %d units keep their thresholds in block RAM\n", packed, units);
 
   const std::string window = sq::read_text_file(p.dir + "/hls/sq_hls/sliding_window.h");
   const size_t loop = window.find("while (");
@@ -242,13 +264,16 @@ TEST(HlsCsim, GeneratedProjectIsSynthesizableByConstruction) {
   EXPECT_EQ(tcl.find("shim"), std::string::npos) << "Vitis brings its own headers";
 }
 
-// The widest ap_(u)int in top.cpp (stream words, converter chunks), from its text.
+// The widest ap_(u)int of the design (stream words, converter chunks in top.cpp; weight
+// and threshold words in params/), from their text.
 int64_t widest_in_top(const std::string& dir) {
   const std::string top = sq::read_text_file(dir + "/hls/top.cpp");
   int64_t widest = 0;
-  for (size_t at = top.find("ap_uint<"); at != std::string::npos; at = top.find("ap_uint<", at + 1))
-    if (std::isdigit(static_cast<unsigned char>(top[at + 8])))  // not ap_uint<SQ_IN_WIDTH>
-      widest = std::max<int64_t>(widest, std::stoll(top.substr(at + 8)));
+  std::string all = top;
+  for (const auto& e : fs::directory_iterator(dir + "/hls/params")) all += sq::read_text_file(e.path().string());
+  for (size_t at = all.find("ap_uint<"); at != std::string::npos; at = all.find("ap_uint<", at + 1))
+    if (std::isdigit(static_cast<unsigned char>(all[at + 8])))  // not ap_uint<SQ_IN_WIDTH>
+      widest = std::max<int64_t>(widest, std::stoll(all.substr(at + 8)));
   const std::string dwc = "StreamingDataWidthConverter<";
   for (size_t at = top.find(dwc); at != std::string::npos; at = top.find(dwc, at + 1)) {
     const int64_t a = std::stoll(top.substr(at + dwc.size()));

@@ -125,6 +125,7 @@ struct UnitMemories {
   const std::vector<std::string>* weight_words = nullptr;  // [PE][TILES], row-major
   int64_t weight_width = 0, tiles = 0;
   bool block_ram = false;
+  bool thresholds_block_ram = false;  // packed [PE][NF] words in block RAM
   const MultiThreshold* thresholds = nullptr;
 };
 
@@ -158,6 +159,15 @@ std::string unit_header(const std::string& id, const std::string& comment, const
       for (int64_t nf = 0; nf < folds; ++nf)
         for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
   };
+  // In block RAM: one word of LEVELS packed thresholds per PE and fold.
+  const int tbits = threshold_bits(mt);
+  const int64_t packed_width = levels * tbits;
+  std::vector<std::string> packed;
+  if (m.thresholds_block_ram)
+    for (int64_t p = 0; p < pe; ++p)
+      for (int64_t nf = 0; nf < folds; ++nf) packed.push_back(weight_word(mt.thresholds[nf * pe + p], tbits, false));
+  const std::string packed_type = "ap_uint<" + std::to_string(packed_width) + ">";
+  const std::string packed_dims = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "]";
   out << "#ifdef __SYNTHESIS__\n";
   if (m.weight_words) {
     out << "  static const " << weight_type << " weights" << weights_dims << " = {\n";
@@ -166,15 +176,21 @@ std::string unit_header(const std::string& id, const std::string& comment, const
     out << "};\n#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"
         << "#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=" << (m.block_ram ? "bram" : "lutram") << "\n";
   }
-  out << "  static const " << threshold_type << " thresholds" << threshold_dims << " = {\n";
-  {
+  if (m.thresholds_block_ram) {
+    out << "  static const " << packed_type << " thresholds" << packed_dims << " = {\n";
+    ArrayWriter a(out);
+    for (const std::string& word : packed) a.add(word_literal(word, packed_width));
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
+           "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=bram\n";
+  } else {
+    out << "  static const " << threshold_type << " thresholds" << threshold_dims << " = {\n";
     ArrayWriter a(out);
     thresholds(a);
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
+           "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
+           "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n";
   }
-  out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
-         "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
-         "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n"
-         "#else  // C simulation: the same values, loaded once\n";
+  out << "#else  // C simulation: the same values, loaded once\n";
   if (m.weight_words) {
     const int64_t limbs = (m.weight_width + 63) / 64;
     out << "  static const uint64_t weight_limbs" << weights_dims << "[" << limbs << "] = {\n";
@@ -187,14 +203,25 @@ std::string unit_header(const std::string& id, const std::string& comment, const
     out << "};\n  static " << weight_type << " weights" << weights_dims << ";\n"
         << "  static const bool weights_loaded = sqhls::load_rom(weights, weight_limbs);\n  (void)weights_loaded;\n";
   }
-  out << "  static const int64_t threshold_values" << threshold_dims << " = {\n";
-  {
+  if (m.thresholds_block_ram) {
+    const int64_t limbs = (packed_width + 63) / 64;
+    out << "  static const uint64_t threshold_limbs" << packed_dims << "[" << limbs << "] = {\n";
+    ArrayWriter a(out);
+    for (const std::string& word : packed) {
+      std::vector<std::string> l = word_limbs(word);
+      l.resize(limbs, "0x0ull");
+      for (const std::string& limb : l) a.add(limb);
+    }
+    out << "};\n  static " << packed_type << " thresholds" << packed_dims << ";\n"
+        << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_limbs);\n";
+  } else {
+    out << "  static const int64_t threshold_values" << threshold_dims << " = {\n";
     ArrayWriter a(out);
     thresholds(a);
+    out << "};\n  static " << threshold_type << " thresholds" << threshold_dims << ";\n"
+        << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_values);\n";
   }
-  out << "};\n  static " << threshold_type << " thresholds" << threshold_dims << ";\n"
-      << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_values);\n"
-      << "  (void)thresholds_loaded;\n#endif\n"
+  out << "  (void)thresholds_loaded;\n#endif\n"
       << "  static const bool increasing[" << pe << "][" << folds << "] = {\n";
   {
     ArrayWriter a(out);
@@ -328,6 +355,10 @@ class PipelineWriter {
     const std::string signature = "hls::stream<ap_uint<" + std::to_string(in.width()) + ">>& in, hls::stream<ap_uint<" +
                                   std::to_string(out.width()) + ">>& out";
     if (mem.weight_words) note_width(mem.weight_width, "unit " + id + "'s weight word");
+    if (mem.thresholds_block_ram) {
+      const auto& t = mem.thresholds->thresholds;
+      note_width(static_cast<int64_t>(t.at(0).size()) * threshold_bits(*mem.thresholds), "unit " + id + "'s threshold word");
+    }
     files_["params/" + id + ".h"] = unit_header(id, comment, signature, pe, mem, call);
     includes_ << "#include \"params/" << id << ".h\"\n";
     body_ << "  " << id << "::run(" << in.var << ", " << out.var << ");\n";
@@ -445,6 +476,7 @@ class PipelineWriter {
         mem.weight_width = lanes * wbits;
         mem.tiles = nf * sf;
         mem.block_ram = fu.folding.block_ram;
+        mem.thresholds_block_ram = fu.folding.thresholds_block_ram;
         mem.thresholds = &mt.mt.thresholds;
         add_unit(id, comment.str(), in, out, pe, mem, call.str());
         return;
@@ -460,6 +492,7 @@ class PipelineWriter {
              << ">(in, out, thresholds, increasing, " << quoted(u.name) << ");\n";
         UnitMemories mem;
         mem.thresholds = &mt.mt.thresholds;
+        mem.thresholds_block_ram = fu.folding.thresholds_block_ram;
         add_unit(id, u.name + ": Thresholding PE " + std::to_string(pe), in, outputs_[u.name][0], pe, mem, call.str());
         return;
       }

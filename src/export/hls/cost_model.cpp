@@ -87,10 +87,12 @@ Resources unit_resources(const Unit& u, const Folding& f) {
   // Thresholds and comparators (FINN's thr_luts + comp_luts per PE; the VVAU's without ceil).
   const double levels = std::pow(2.0, B) - 1;
   const double tmem = static_cast<double>(threshold_mem_depth(u, f));
-  const double thr = !u.has_thresholds() ? 0
+  const double thr = !u.has_thresholds() || f.thresholds_block_ram ? 0
                      : u.kind == UnitKind::VVAU ? levels * acc * tmem / 64.0
                                                 : levels * acc * std::ceil(tmem / 64.0);
   const double comp = u.has_thresholds() ? levels * acc : 0;
+  if (u.has_thresholds() && f.thresholds_block_ram)
+    r.bram18 = P * static_cast<double>(bram18_for(static_cast<int64_t>(levels) * u.acc_bits, threshold_mem_depth(u, f)));
   switch (u.kind) {
     case UnitKind::MVAU:
     case UnitKind::VVAU: {
@@ -99,7 +101,7 @@ Resources unit_resources(const Unit& u, const Folding& f) {
       r.lut = 300 + 1.1 * P * (mult + addertree + acc + thr + comp);
       const int64_t width = f.pe * f.simd * u.weight_bits, depth = weight_mem_depth(u, f);
       if (f.block_ram)
-        r.bram18 = static_cast<double>(u.kind == UnitKind::VVAU ? bram18_for_vvau(width, depth) : bram18_for(width, depth));
+        r.bram18 += static_cast<double>(u.kind == UnitKind::VVAU ? bram18_for_vvau(width, depth) : bram18_for(width, depth));
       else
         r.lut += static_cast<double>(width * ceil_div(depth, 64));  // FINN's c2: LUTRAM weights
       if (f.dsp) r.dsp = (u.kind == UnitKind::MVAU ? P * Q : P) * std::ceil((W + A) / 48);

@@ -25,6 +25,8 @@
 //     [in != L](|ceil(log2(in/L))| + L) + [L != out](ceil(log2(L/out)) + out)
 //   FIFO (streamingfifo.py, rtl): LUT = 2 ceil(log2 d) + ceil(d/32) ceil(W/2) in SRLs,
 //     or BRAM18 by the table of W by d past kFifoSrlDepth words (impl vivado, block)
+// Thresholds in block RAM (ram_style_thresholds block): no thr LUTs; per PE one memory
+//   of TMEM words of (2^B - 1) acc bits, priced by the MVAU table (FINN prices none).
 // Weights are ROMs: UltraScale+ URAM holds no initial contents, so none go to URAM
 // (FINN puts weights there only when streamed in at run time).
 #pragma once
@@ -62,6 +64,7 @@ struct Folding {
   int64_t pe = 1, simd = 1;
   bool dsp = false;        // resType: multiply in DSPs instead of LUTs
   bool block_ram = false;  // ram_style of the weights: block RAM or LUTRAM (distributed)
+  bool thresholds_block_ram = false;  // ram_style_thresholds: block RAM (packed words) or LUTRAM
 };
 
 // RAMB18s for a memory of `width` bits x `depth` words (FINN's table; the VVAU's variant

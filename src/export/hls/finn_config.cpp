@@ -48,7 +48,7 @@ std::vector<FinnNode> finn_nodes(const FoldingPlan& plan, const FifoSimulation& 
         }
         nlohmann::json a = {{"PE", fu.folding.pe},      {"SIMD", fu.folding.simd},  {"resType", res},
                             {"mem_mode", "internal_decoupled"}, {"ram_style", ram}, {"inFIFODepths", depths()}};
-        if (!vvau) a["ram_style_thresholds"] = "distributed";  // the VVAU has no such attribute
+        if (!vvau) a["ram_style_thresholds"] = fu.folding.thresholds_block_ram ? "block" : "distributed";
         add(vvau ? "VVAU_hls" : "MVAU_hls", u.name, a);
         break;
       }

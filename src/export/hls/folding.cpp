@@ -65,10 +65,16 @@ std::vector<Folding> legal_foldings(const Unit& u) {
       for (int64_t pe : divisors(u.channels)) pe_simd.emplace_back(pe, 1);
   }
   const bool weights = u.kind == UnitKind::MVAU || u.kind == UnitKind::VVAU;
+  // Thresholds in block RAM are one word of all levels: kept within ap_int.h's default
+  // 1,024 bits (a threshold may need two bits more than the accumulator).
+  const bool packable_thresholds =
+      u.has_thresholds() && ((int64_t(1) << u.output_bits) - 1) * (u.acc_bits + 2) <= 1024;
   std::vector<Folding> out;
   for (const auto& [pe, simd] : pe_simd)
     for (int dsp = 0; dsp <= (weights ? 1 : 0); ++dsp)
-      for (int bram = 0; bram <= (weights ? 1 : 0); ++bram) out.push_back({pe, simd, dsp == 1, bram == 1});
+      for (int bram = 0; bram <= (weights ? 1 : 0); ++bram)
+        for (int thr = 0; thr <= (packable_thresholds ? 1 : 0); ++thr)
+          out.push_back({pe, simd, dsp == 1, bram == 1, thr == 1});
   return out;
 }
 
@@ -311,6 +317,7 @@ nlohmann::json folding_config_json(const FoldingPlan& p) {
       e["SIMD"] = fu.folding.simd;
       e["ram_style"] = fu.folding.block_ram ? "block" : "distributed";
       e["resType"] = fu.folding.dsp ? "dsp" : "lut";
+      if (u.kind == UnitKind::MVAU) e["ram_style_thresholds"] = fu.folding.thresholds_block_ram ? "block" : "distributed";
     }
     j[u.name] = e;
     if (u.sliding_window())

@@ -18,10 +18,10 @@
 namespace sqhls {
 
 template <unsigned MW, unsigned MH, unsigned SIMD, unsigned PE, uint64_t PIXELS, int IN_BITS, bool IN_SIGNED,
-          int W_BITS, bool BIPOLAR, bool DSP, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET, class T>
+          int W_BITS, bool BIPOLAR, bool DSP, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET, class Thresholds>
 void MatrixVectorActivate(hls::stream<ap_uint<SIMD * IN_BITS>>& in, hls::stream<ap_uint<PE * OUT_BITS>>& out,
                           const ap_uint<SIMD * W_BITS> (&weights)[PE][(MH / PE) * (MW / SIMD)],
-                          const T (&thresholds)[PE][MH / PE][LEVELS], const bool (&increasing)[PE][MH / PE],
+                          const Thresholds& thresholds, const bool (&increasing)[PE][MH / PE],
                           const char* unit) {
   static_assert(MH % PE == 0 && MW % SIMD == 0, "MVAU: PE must divide MH and SIMD must divide MW");
   constexpr unsigned NF = MH / PE, SF = MW / SIMD;

@@ -13,9 +13,9 @@
 namespace sqhls {
 
 template <unsigned C, unsigned PE, uint64_t PIXELS, int IN_BITS, bool IN_SIGNED, int OUT_BITS, int LEVELS,
-          int64_t OUT_OFFSET, class T>
+          int64_t OUT_OFFSET, class Thresholds>
 void Thresholding(hls::stream<ap_uint<PE * IN_BITS>>& in, hls::stream<ap_uint<PE * OUT_BITS>>& out,
-                  const T (&thresholds)[PE][C / PE][LEVELS], const bool (&increasing)[PE][C / PE],
+                  const Thresholds& thresholds, const bool (&increasing)[PE][C / PE],
                   const char* unit) {
   static_assert(C % PE == 0, "Thresholding: PE must divide the channels");
   constexpr unsigned NF = C / PE;

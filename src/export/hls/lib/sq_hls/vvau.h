@@ -19,10 +19,10 @@
 namespace sqhls {
 
 template <unsigned C, unsigned K2, unsigned PE, unsigned SIMD, uint64_t PIXELS, int IN_BITS, bool IN_SIGNED,
-          int W_BITS, bool BIPOLAR, bool DSP, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET, class T>
+          int W_BITS, bool BIPOLAR, bool DSP, int ACC_BITS, int OUT_BITS, int LEVELS, int64_t OUT_OFFSET, class Thresholds>
 void VectorVectorActivate(hls::stream<ap_uint<PE * IN_BITS>>& in, hls::stream<ap_uint<PE * OUT_BITS>>& out,
                           const ap_uint<SIMD * W_BITS> (&weights)[PE][(C / PE) * (K2 / SIMD)],
-                          const T (&thresholds)[PE][C / PE][LEVELS], const bool (&increasing)[PE][C / PE],
+                          const Thresholds& thresholds, const bool (&increasing)[PE][C / PE],
                           const char* unit) {
   static_assert(C % PE == 0 && K2 % SIMD == 0, "VVAU: PE must divide C and SIMD must divide k^2");
   constexpr unsigned NF = C / PE, SF = K2 / SIMD;
