@@ -48,8 +48,6 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   result.graph = streamline(frontend);
 
   const Board board = board_by_name(o.board);  // bad names fail before anything is written
-  SQ_CHECK(o.max_utilization > 0 && o.max_utilization <= 1,
-           "export: --max-utilization " << o.max_utilization << " is not a fraction of the board; allowed: (0, 1]");
   StagedDir dir(o.out, o.force, "export directory");
   nlohmann::json formats = nlohmann::json::array();
   // csim checks the HLS project against the integer graph: hls brings int along.

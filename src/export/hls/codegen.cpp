@@ -140,6 +140,53 @@ struct UnitMemories {
 // each checked to fit the ROM's type: with Xilinx's ap_int.h (no constexpr
 // constructors) g++ would otherwise compile one initializer call per word, minutes for
 // a small design.
+// One ROM of packed words [PE][N] named `name`: as synthesis sees it (an exact-width
+// static const array, one ROM per PE in `impl`), or as the C simulation loads it (64-bit
+// limbs, low first, into the same type).
+void packed_rom(std::ostringstream& out, const std::string& name, int64_t width, const std::string& dims,
+                const std::vector<std::string>& words, const char* impl, bool synthesis) {
+  const std::string type = "ap_uint<" + std::to_string(width) + ">";
+  ArrayWriter a(out);
+  if (synthesis) {
+    out << "  static const " << type << " " << name << dims << " = {\n";
+    for (const std::string& word : words) a.add(word_literal(word, width));
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=" << name << " complete dim=1\n"
+        << "#pragma HLS BIND_STORAGE variable=" << name << " type=rom_2p impl=" << impl << "\n";
+    return;
+  }
+  const int64_t limbs = (width + 63) / 64;
+  out << "  static const uint64_t " << name << "_limbs" << dims << "[" << limbs << "] = {\n";
+  for (const std::string& word : words) {
+    std::vector<std::string> l = word_limbs(word);
+    l.resize(limbs, "0x0ull");
+    for (const std::string& limb : l) a.add(limb);
+  }
+  out << "};\n  static " << type << " " << name << dims << ";\n  static const bool " << name
+      << "_loaded = sqhls::load_rom(" << name << ", " << name << "_limbs);\n  (void)" << name << "_loaded;\n";
+}
+
+// Thresholds one per level [PE][NF][LEVELS] of `type` in LUTRAM, as synthesis or csim sees them.
+void level_rom(std::ostringstream& out, const std::string& type, const std::string& dims, const MultiThreshold& mt,
+               int64_t pe, bool synthesis) {
+  out << (synthesis ? "  static const " + type + " thresholds" : std::string("  static const int64_t threshold_values"))
+      << dims << " = {\n";
+  {
+    ArrayWriter a(out);
+    const int64_t folds = mt.channels() / pe;
+    for (int64_t p = 0; p < pe; ++p)
+      for (int64_t nf = 0; nf < folds; ++nf)
+        for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
+  }
+  if (synthesis)
+    out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
+           "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
+           "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n";
+  else
+    out << "};\n  static " << type << " thresholds" << dims << ";\n"
+        << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_values);\n"
+        << "  (void)thresholds_loaded;\n";
+}
+
 std::string unit_header(const std::string& id, const std::string& comment, const std::string& signature,
                         int64_t pe, const UnitMemories& m, const std::string& call) {
   std::ostringstream out;
@@ -149,80 +196,25 @@ std::string unit_header(const std::string& id, const std::string& comment, const
   const MultiThreshold& mt = *m.thresholds;
   const int64_t channels = mt.channels(), folds = channels / pe;
   const int64_t levels = channels ? static_cast<int64_t>(mt.thresholds[0].size()) : 0;
-  const std::string weights_dims = "[" + std::to_string(pe) + "][" + std::to_string(m.tiles) + "]";
-  const std::string threshold_dims = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "][" +
-                                     std::to_string(levels) + "]";
-  const std::string weight_type = "ap_uint<" + std::to_string(m.weight_width) + ">";
-  const std::string threshold_type = "ap_int<" + std::to_string(threshold_bits(mt)) + ">";
-  auto thresholds = [&](ArrayWriter& a) {
-    for (int64_t p = 0; p < pe; ++p)
-      for (int64_t nf = 0; nf < folds; ++nf)
-        for (int64_t t : mt.thresholds[nf * pe + p]) a.add(std::to_string(t) + "LL");
-  };
-  // In block RAM: one word of LEVELS packed thresholds per PE and fold.
   const int tbits = threshold_bits(mt);
-  const int64_t packed_width = levels * tbits;
+  const std::string per_fold = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "]";
+  // In block RAM: one word of LEVELS packed thresholds per PE and fold.
   std::vector<std::string> packed;
   if (m.thresholds_block_ram)
     for (int64_t p = 0; p < pe; ++p)
       for (int64_t nf = 0; nf < folds; ++nf) packed.push_back(weight_word(mt.thresholds[nf * pe + p], tbits, false));
-  const std::string packed_type = "ap_uint<" + std::to_string(packed_width) + ">";
-  const std::string packed_dims = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "]";
-  out << "#ifdef __SYNTHESIS__\n";
-  if (m.weight_words) {
-    out << "  static const " << weight_type << " weights" << weights_dims << " = {\n";
-    ArrayWriter a(out);
-    for (const std::string& word : *m.weight_words) a.add(word_literal(word, m.weight_width));
-    out << "};\n#pragma HLS ARRAY_PARTITION variable=weights complete dim=1\n"
-        << "#pragma HLS BIND_STORAGE variable=weights type=rom_2p impl=" << (m.block_ram ? "bram" : "lutram") << "\n";
+  for (const bool synthesis : {true, false}) {
+    out << (synthesis ? "#ifdef __SYNTHESIS__\n" : "#else  // C simulation: the same values, loaded once\n");
+    if (m.weight_words)
+      packed_rom(out, "weights", m.weight_width, "[" + std::to_string(pe) + "][" + std::to_string(m.tiles) + "]",
+                 *m.weight_words, m.block_ram ? "bram" : "lutram", synthesis);
+    if (m.thresholds_block_ram)
+      packed_rom(out, "thresholds", levels * tbits, per_fold, packed, "bram", synthesis);
+    else
+      level_rom(out, "ap_int<" + std::to_string(tbits) + ">", per_fold + "[" + std::to_string(levels) + "]", mt, pe,
+                synthesis);
   }
-  if (m.thresholds_block_ram) {
-    out << "  static const " << packed_type << " thresholds" << packed_dims << " = {\n";
-    ArrayWriter a(out);
-    for (const std::string& word : packed) a.add(word_literal(word, packed_width));
-    out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
-           "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=bram\n";
-  } else {
-    out << "  static const " << threshold_type << " thresholds" << threshold_dims << " = {\n";
-    ArrayWriter a(out);
-    thresholds(a);
-    out << "};\n#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=1\n"
-           "#pragma HLS ARRAY_PARTITION variable=thresholds complete dim=3\n"
-           "#pragma HLS BIND_STORAGE variable=thresholds type=rom_2p impl=lutram\n";
-  }
-  out << "#else  // C simulation: the same values, loaded once\n";
-  if (m.weight_words) {
-    const int64_t limbs = (m.weight_width + 63) / 64;
-    out << "  static const uint64_t weight_limbs" << weights_dims << "[" << limbs << "] = {\n";
-    ArrayWriter a(out);
-    for (const std::string& word : *m.weight_words) {
-      std::vector<std::string> l = word_limbs(word);
-      l.resize(limbs, "0x0ull");
-      for (const std::string& limb : l) a.add(limb);
-    }
-    out << "};\n  static " << weight_type << " weights" << weights_dims << ";\n"
-        << "  static const bool weights_loaded = sqhls::load_rom(weights, weight_limbs);\n  (void)weights_loaded;\n";
-  }
-  if (m.thresholds_block_ram) {
-    const int64_t limbs = (packed_width + 63) / 64;
-    out << "  static const uint64_t threshold_limbs" << packed_dims << "[" << limbs << "] = {\n";
-    ArrayWriter a(out);
-    for (const std::string& word : packed) {
-      std::vector<std::string> l = word_limbs(word);
-      l.resize(limbs, "0x0ull");
-      for (const std::string& limb : l) a.add(limb);
-    }
-    out << "};\n  static " << packed_type << " thresholds" << packed_dims << ";\n"
-        << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_limbs);\n";
-  } else {
-    out << "  static const int64_t threshold_values" << threshold_dims << " = {\n";
-    ArrayWriter a(out);
-    thresholds(a);
-    out << "};\n  static " << threshold_type << " thresholds" << threshold_dims << ";\n"
-        << "  static const bool thresholds_loaded = sqhls::load_rom(thresholds, threshold_values);\n";
-  }
-  out << "  (void)thresholds_loaded;\n#endif\n"
-      << "  static const bool increasing[" << pe << "][" << folds << "] = {\n";
+  out << "#endif\n  static const bool increasing" << per_fold << " = {\n";
   {
     ArrayWriter a(out);
     for (int64_t p = 0; p < pe; ++p)
@@ -421,7 +413,7 @@ class PipelineWriter {
         const ConvSpec& c = conv.conv;
         const bool bipolar = c.weight_type().bipolar;
         const int wbits = bipolar ? 1 : c.weight_bits;
-        const int64_t window_elems = vvau ? pe : simd;  // the words the sliding window emits
+        const int64_t window_elems = input_elements(u, fu.folding);  // the words the sliding window emits
         Stream in = take(u.inputs[0], u.name, window_elems);
         if (u.sliding_window()) {
           const std::string var = "s_" + id + "_window";

@@ -69,6 +69,8 @@ Resources converter_cost(int64_t in, int64_t out) {
   return r;
 }
 
+int64_t input_elements(const Unit& u, const Folding& f) { return u.kind == UnitKind::MVAU ? f.simd : f.pe; }
+
 int64_t weight_mem_depth(const Unit& u, const Folding& f) {
   if (u.kind == UnitKind::MVAU) return u.mw() * u.mh() / (f.pe * f.simd);
   if (u.kind == UnitKind::VVAU) return u.channels * u.kernel * u.kernel / (f.pe * f.simd);
@@ -107,7 +109,7 @@ Resources unit_resources(const Unit& u, const Folding& f) {
       if (f.dsp) r.dsp = (u.kind == UnitKind::MVAU ? P * Q : P) * std::ceil((W + A) / 48);
       if (u.sliding_window()) {
         // The generator's K + stride line buffers of IFM_W C/SIMD words, SIMD A bits.
-        const int64_t simd = u.kind == UnitKind::MVAU ? f.simd : f.pe;
+        const int64_t simd = input_elements(u, f);
         const int64_t line_depth = u.ifm_w * u.channels / simd;
         r.lut += 300;
         r.bram18 += static_cast<double>((u.kernel + u.stride) *

@@ -67,6 +67,10 @@ struct Folding {
   bool thresholds_block_ram = false;  // ram_style_thresholds: block RAM (packed words) or LUTRAM
 };
 
+// Elements per word a unit reads: its SIMD (MVAU) or PE (the others; a VVAU's window
+// streams PE channels), which is also its sliding window's SIMD.
+int64_t input_elements(const Unit& u, const Folding& f);
+
 // RAMB18s for a memory of `width` bits x `depth` words (FINN's table; the VVAU's variant
 // packs 8 / 16 / 32 bits per BRAM in its wide rows).
 int64_t bram18_for(int64_t width, int64_t depth);

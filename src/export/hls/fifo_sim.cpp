@@ -178,11 +178,7 @@ FifoSimulation simulate_fifos(const FoldingPlan& plan, int frames) {
 void add_fifo_depths(nlohmann::json& config, const FifoSimulation& sim, const FoldingPlan& plan) {
   for (const FoldedUnit& fu : plan.units) {
     SQ_CHECK(config.contains(fu.unit.name), "FIFO depths: the folding config has no node '" << fu.unit.name << "'");
-    nlohmann::json depths = nlohmann::json::array();
-    for (size_t k = 0; k < fu.unit.inputs.size(); ++k) depths.push_back(2);
-    for (const FifoDepth& f : sim.fifos)
-      if (f.to == fu.unit.name) depths.at(f.input) = finn_fifo_depth(f, fu);
-    config[fu.unit.name]["inFIFODepths"] = depths;
+    config[fu.unit.name]["inFIFODepths"] = finn_in_fifo_depths(fu, sim);
   }
 }
 

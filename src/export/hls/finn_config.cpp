@@ -6,27 +6,29 @@
 
 namespace sq {
 
-int64_t finn_input_elements(const FoldedUnit& fu) { return input_elements(fu.unit, fu.folding); }
-
 int64_t finn_fifo_depth(const FifoDepth& f, const FoldedUnit& consumer) {
-  const int64_t elems = finn_input_elements(consumer);
+  const int64_t elems = input_elements(consumer.unit, consumer.folding);
   return std::max<int64_t>(2, (f.depth_tokens * consumer.unit.channels + elems - 1) / elems);
+}
+
+nlohmann::json finn_in_fifo_depths(const FoldedUnit& fu, const FifoSimulation& fifos) {
+  nlohmann::json depths = nlohmann::json::array();
+  for (size_t k = 0; k < fu.unit.inputs.size(); ++k) depths.push_back(2);
+  for (const FifoDepth& f : fifos.fifos)
+    if (f.to == fu.unit.name) depths.at(f.input) = finn_fifo_depth(f, fu);
+  return depths;
 }
 
 std::vector<FinnNode> finn_nodes(const FoldingPlan& plan, const FifoSimulation& fifos) {
   std::map<std::string, int> count;  // per op_type, as GiveUniqueNodeNames counts
   std::vector<FinnNode> nodes;
-  auto add = [&](const std::string& op, const std::string& unit, nlohmann::json attributes) -> FinnNode& {
+  auto add = [&](const std::string& op, const std::string& unit, nlohmann::json attributes) {
     nodes.push_back({op + "_" + std::to_string(count[op]++), op, unit, std::move(attributes)});
-    return nodes.back();
   };
   for (const FoldedUnit& fu : plan.units) {
     const Unit& u = fu.unit;
-    // The unit's input FIFO depths, one per input (the graph input's stays FINN's default).
-    nlohmann::json in_depths = nlohmann::json::array();
-    for (size_t k = 0; k < u.inputs.size(); ++k) in_depths.push_back(2);
-    for (const FifoDepth& f : fifos.fifos)
-      if (f.to == u.name) in_depths.at(f.input) = finn_fifo_depth(f, fu);
+    // The unit's input FIFOs go on its first FINN node; the ones inside it stay shallow.
+    const nlohmann::json in_depths = finn_in_fifo_depths(fu, fifos);
     const nlohmann::json shallow = nlohmann::json::array({2});
     bool first = true;
     auto depths = [&]() {
@@ -40,7 +42,7 @@ std::vector<FinnNode> finn_nodes(const FoldingPlan& plan, const FifoSimulation& 
       case UnitKind::MVAU:
       case UnitKind::VVAU: {
         const bool vvau = u.kind == UnitKind::VVAU;
-        const int64_t window_simd = finn_input_elements(fu);
+        const int64_t window_simd = input_elements(u, fu.folding);
         if (u.sliding_window()) {
           if (u.pad > 0) add("FMPadding_rtl", u.name, {{"SIMD", window_simd}, {"inFIFODepths", depths()}});
           add("ConvolutionInputGenerator_rtl", u.name,

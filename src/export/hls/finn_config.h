@@ -43,11 +43,12 @@ struct FinnNode {
 // The FINN nodes of the folded pipeline, in graph order.
 std::vector<FinnNode> finn_nodes(const FoldingPlan& plan, const FifoSimulation& fifos);
 
-// Elements per word of a unit's input stream in FINN (its first node's SIMD or PE).
-int64_t finn_input_elements(const FoldedUnit& fu);
-
 // A simulated FIFO's depth in the consumer's input words (at least 2).
 int64_t finn_fifo_depth(const FifoDepth& f, const FoldedUnit& consumer);
+
+// A unit's inFIFODepths: one per input, in its input words (2 where nothing is simulated,
+// e.g. from the graph input).
+nlohmann::json finn_in_fifo_depths(const FoldedUnit& fu, const FifoSimulation& fifos);
 
 // {"Defaults": {}, "<node>": {attributes}, ...}: ApplyConfig's format.
 nlohmann::json finn_folding_config(const std::vector<FinnNode>& nodes);

@@ -82,8 +82,6 @@ double resource_cost(const Resources& r, const Board& b) {
   return r.lut / b.capacity.lut + r.bram18 / b.capacity.bram18 + r.dsp / b.capacity.dsp;
 }
 
-int64_t input_elements(const Unit& u, const Folding& f) { return u.kind == UnitKind::MVAU ? f.simd : f.pe; }
-
 namespace {
 
 // Fractions of the board: LUT, BRAM18, URAM, DSP (a resource the board lacks counts 0
@@ -288,8 +286,8 @@ FoldingPlan solve_folding(const std::vector<Unit>& units, double target_fps, dou
                           double max_utilization) {
   SQ_CHECK(target_fps > 0 && clock_mhz > 0, "folding: --target-fps " << target_fps << " and --clock-mhz " << clock_mhz
                                                                      << " must be positive");
-  SQ_CHECK(max_utilization > 0 && max_utilization <= 1, "folding: --max-utilization " << max_utilization
-                                                                                       << " must be in (0, 1]");
+  SQ_CHECK(max_utilization > 0 && max_utilization <= 1,
+           "folding: --max-utilization " << max_utilization << " is not a fraction of the board; allowed: (0, 1]");
   SQ_CHECK(!units.empty(), "folding: no units");
   FoldingPlan p = fold_at(units, target_fps, clock_mhz, board, max_utilization);
   if (p.fits && p.meets_target) {
@@ -321,7 +319,7 @@ nlohmann::json folding_config_json(const FoldingPlan& p) {
     }
     j[u.name] = e;
     if (u.sliding_window())
-      j[u.name + ".swg"] = {{"SIMD", u.kind == UnitKind::MVAU ? fu.folding.simd : fu.folding.pe},
+      j[u.name + ".swg"] = {{"SIMD", input_elements(u, fu.folding)},
                             {"ram_style", "block"}};
   }
   return j;

@@ -65,10 +65,6 @@ struct FoldingPlan {
 FoldingPlan solve_folding(const std::vector<Unit>& units, double target_fps, double clock_mhz, const Board& board,
                           double max_utilization = 0.85);
 
-// Elements per word a unit reads: its SIMD (MVAU) or PE (the others; a VVAU's window
-// streams PE channels).
-int64_t input_elements(const Unit& u, const Folding& f);
-
 // The folding by spacequant unit, in FINN's attribute names (hls/folding.json):
 // {"Defaults": {}, "<layer>": {"PE", "SIMD", "ram_style", "resType"}, ...}; sliding-
 // window generators as "<conv>.swg" with their SIMD. FINN's own node names are in
