@@ -4,6 +4,7 @@
 #include <set>
 #include <sstream>
 
+#include "quant/fpga_spacepose_format.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -88,10 +89,11 @@ BitWidthConfig BitWidthConfig::load(const std::string& name_or_path, const Layer
 
 BitWidthConfig BitWidthConfig::from_json(const nlohmann::json& j, const LayerTable& table, const std::string& where) {
   if (j.is_null()) return preset("float", table);
+  if (is_fpga_spacepose_bits(j)) return fpga_spacepose_to_config(j, table, where);
   check_keys(j, {"format", "input_bits", "default", "shared_act_bits", "layers", "weight_scale", "binary_scale"},
              where);
   SQ_CHECK(j.contains("format") && j["format"] == kFormat,
-           where << ": 'format' must be \"" << kFormat << "\", got " << (j.contains("format") ? j["format"].dump() : "nothing"));
+           where << ": 'format' must be \"" << kFormat << "\" (or the file an FPGA-SpacePose bit_width.json), got " << (j.contains("format") ? j["format"].dump() : "nothing"));
   BitWidthConfig c = preset("int8", table);
   LayerBits def{8, 8};
   if (j.contains("default")) read_layer_bits(j["default"], where + ": default", def);

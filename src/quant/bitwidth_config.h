@@ -6,6 +6,7 @@
 // Layers are keyed by state-dict name or by index from the layer table. Weight bits
 // 1..8 (1 = binarized), activation bits 2..8 (FINN thresholds stop at 8). Anything else,
 // an unknown layer or an unknown key is an error naming it and listing what is allowed.
+// The FPGA-SpacePose repository's bit_width.json is read too (quant/fpga_spacepose_format.h).
 // Extension (optional keys): "weight_scale": "stats" (default) | "learned" for weights of
 // 2..8 bits, "binary_scale": "mean" (default) | "const" for binarized weights.
 #pragma once

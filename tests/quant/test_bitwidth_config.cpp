@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include "quant/bitwidth_config.h"
+#include "quant/fpga_spacepose_format.h"
 #include "support/test_support.h"
 #include "util/fs.h"
 
@@ -113,4 +114,54 @@ TEST(BitWidthConfig, NotJsonFileNamesIt) {
   sq::write_file_atomic(path, "{weight_bits: 4");
   EXPECT_THAT(error_of([&] { sq::BitWidthConfig::load(path, table()); }),
               AllOf(HasSubstr("sq_not_json.json"), HasSubstr("malformed JSON")));
+}
+
+// The paper's mixed-precision map as the FPGA-SpacePose repository stores it
+// (experiments/train/mobile_urso_mpq_240_240/model/bit_width.json there).
+TEST(FpgaSpacePoseBits, ThePapersOwnFileIsThePaperPreset) {
+  const auto c = sq::BitWidthConfig::load(SPACEQUANT_SOURCE_DIR "/tests/quant/data/fpga_spacepose_mpq_bit_width.json", table());
+  EXPECT_EQ(c.to_json(), sq::BitWidthConfig::preset("paper", table()).to_json());
+}
+
+TEST(FpgaSpacePoseBits, RoundTripsEveryLayerAndReadsTheInt8FormWithHeadKeys) {
+  auto c = sq::BitWidthConfig::preset("paper", table());
+  c.set_layer(3, {5, 6});   // features.2 expand
+  c.set_layer(4, {2, 7});   // its depthwise
+  c.set_layer(5, {7, 4});   // its projection (act = the shared quantizer's)
+  c.set_layer(51, {8, 5});  // last conv
+  const nlohmann::json f = sq::config_to_fpga_spacepose(c, table());
+  EXPECT_EQ(f.at("inverted_residual").at(0), "[(None, None), (6, 4), (4,)]");
+  EXPECT_EQ(f.at("inverted_residual").at(1), "[(5, 6), (2, 7), (7,)]");
+  EXPECT_EQ(f.at("last_conv"), "(8, 5)");
+  EXPECT_EQ(sq::BitWidthConfig::from_json(f, table(), "f").to_json(), c.to_json());
+
+  // The repository's int8 file: block 1 lists an expand tuple it does not have, and the
+  // heads' keys come along.
+  nlohmann::json int8 = {{"image", "8"}, {"first_conv", "(8, 8)"}, {"last_conv", "(8, 8)"}, {"fully_connected", "(8, 8)"},
+                         {"shared_act", "8"}, {"pooling", "8"},
+                         {"inverted_residual", std::vector<std::string>(17, "[(8, 8), (8, 8), (8,)]")}};
+  EXPECT_EQ(sq::BitWidthConfig::from_json(int8, table(), "i").to_json(),
+            sq::BitWidthConfig::preset("int8", table()).to_json());
+}
+
+TEST(FpgaSpacePoseBits, BadValuesNameTheKey) {
+  nlohmann::json j = sq::config_to_fpga_spacepose(sq::BitWidthConfig::preset("paper", table()), table());
+  auto bad = [&](const std::string& key, const nlohmann::json& v) {
+    nlohmann::json k = j;
+    k[key] = v;
+    return error_of([&] { sq::BitWidthConfig::from_json(k, table(), "bw.json"); });
+  };
+  EXPECT_THAT(bad("first_conv", "(4, x)"), HasSubstr("'x' is not a bit width"));
+  EXPECT_THAT(bad("first_conv", "(4, 9)"), HasSubstr("act_bits 9 is not allowed"));
+  EXPECT_THAT(bad("last_conv", "(4,)"), HasSubstr("last_conv: '(4,)' has 1 entries, expected 2"));
+  EXPECT_THAT(bad("shared_act", "four"), HasSubstr("shared_act"));
+  EXPECT_THAT(bad("inverted_residual", std::vector<std::string>(16, "[(3, 4), (3, 4), (3,)]")),
+              HasSubstr("list of 17 block strings"));
+  nlohmann::json b = j;
+  b["inverted_residual"][4] = "[(3, 4), (None, 4), (3,)]";
+  EXPECT_THAT(error_of([&] { sq::BitWidthConfig::from_json(b, table(), "bw.json"); }),
+              HasSubstr("inverted_residual[4]: layer features.5.conv.1.0 (depthwise) needs bit widths, got None"));
+  b = j;
+  b["extra"] = 1;
+  EXPECT_THAT(error_of([&] { sq::BitWidthConfig::from_json(b, table(), "bw.json"); }), HasSubstr("unknown key 'extra'"));
 }
