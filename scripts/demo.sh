@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The main job on a small synthetic dataset, end to end: install, build, render a
 # SPEED-layout dataset, then `spacequant study --scale quick`: the paper's pipeline
-# (Float32 training, Int8 QAT, the layer sensitivity sweep, bit allocation, mixed-
-# precision QAT, evaluation (the exact quantized forward and the integer engine), export to QONNX,
-# the integer graph and HLS C++ folded for 250 FPS, C simulation of that C++ on every
-# validation image) into report.md; last, a Kelvins submission of the mixed-precision
-# model through the integer engine, scored. About 11 minutes on 2 cores (after the build).
+# (Float32 training, Int8 QAT, the layer sensitivity sweep by three methods (qat, ptq,
+# hessian), bit allocation against the paper map, mixed-precision QAT of both maps with
+# two seeds each, evaluation (the exact quantized forward, the integer engine, quantizer
+# health), export to QONNX, the integer graph and HLS C++ folded for 250 FPS, C simulation
+# of that C++ on every validation image) into report.md; last, a Kelvins submission of
+# the mixed-precision model through the integer engine, scored. About 25 minutes on 2
+# cores (after the build).
 # Knobs (environment): OUT (default demo-out), COUNT, SCALE (quick), THREADS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,7 +25,7 @@ start=$(date +%s)
 echo "== 1/3 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
 "$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
   --distance 4,12 --orientation-spread 60 --seed 7 --force
-echo "== 2/3 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated, eval, export, csim"
+echo "== 2/3 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim"
 "$SQ" study --data "$OUT/data" --out "$OUT/study" --scale "$SCALE" --ori-bins 8 --threads "$THREADS" --force
 echo "== 3/3 Kelvins submission of the allocated mixed-precision model (integer engine) for the test split"
 "$SQ" predict --data "$OUT/data" --checkpoint "$OUT/study/allocated/best.pt" --engine int --split test \
@@ -31,11 +33,12 @@ echo "== 3/3 Kelvins submission of the allocated mixed-precision model (integer 
 "$SQ" score --pred "$OUT/submission.csv" --labels "$OUT/data/test.json" --json "$OUT/test_score.json"
 echo
 sed -n '/^## Table I/,/^## Layer sensitivity/p' "$OUT/study/report.md" | sed '$d'
+sed -n '/^## Allocation against/,/^Quantizer health/p' "$OUT/study/report.md" | sed '$d'
 echo "demo finished in $(( $(date +%s) - start )) s. Results:"
 echo "  $OUT/study/report.md        Table I analogue, sensitivity figures, bit-width map, folding, stage times"
 echo "  $OUT/study/{float,int8,paper,allocated}/   training runs (metrics.csv, best.pt)"
-echo "  $OUT/study/sensitivity/     the layer sweep: results.csv, report.md, three PNG figures"
-echo "  $OUT/study/allocated.json   the allocated bit-width config"
+echo "  $OUT/study/sensitivity/     the layer sweep (qat, ptq, hessian): results.csv, report.md, PNG figures per method"
+echo "  $OUT/study/allocated.json   the allocated bit-width config (allocated_bit_width.json: FPGA-SpacePose form)"
 echo "  $OUT/study/eval.json        validation metrics of every model and engine"
 echo "  $OUT/study/export/          model.onnx (QONNX), int/ (integer graph), hls/ (HLS C++, folding.json, folding.md)"
 echo "  $OUT/study/csim.json        C simulation of the HLS C++ vs the integer engine: bit_exact, poses, clocks"

@@ -1,28 +1,52 @@
+#include <algorithm>
 #include <cstdio>
+#include <set>
 
 #include "cli_common.h"
 #include "commands.h"
+#include "export/hls/cost_model.h"
 #include "export/hls/layer_cost.h"
+#include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
 #include "util/fs.h"
 
 namespace sq::cli {
 
+namespace {
+
+std::vector<int> int_list(const char* name, const std::string& text) {
+  std::vector<int> out;
+  for (double b : parse_number_list(name, text)) out.push_back(static_cast<int>(b));
+  return out;
+}
+
+}  // namespace
+
 int allocate(int argc, char** argv) {
   cxxopts::Options o("spacequant allocate", "Bit-width config from a sensitivity sweep.");
   o.add_options()
-    ("sensitivity", "sweep directory or results.jsonl", cxxopts::value<std::string>())
+    ("sensitivity", "sweep directory, results.jsonl or results.csv", cxxopts::value<std::string>())
     ("out", "bit-width config JSON to write", cxxopts::value<std::string>())
+    ("method", "whose rows: qat, ptq or hessian", cxxopts::value<std::string>()->default_value("qat"))
     ("policy", "paper or budget", cxxopts::value<std::string>()->default_value("paper"))
     ("weight-kbits", "budget: total weight memory in kbits", cxxopts::value<double>())
-    ("budget-of", "budget: the weight memory of this bit-width config (e.g. paper)", cxxopts::value<std::string>())
-    ("lut-budget", "budget: LUTs of the 52 conv units folded for --target-fps (FPGA cost model)", cxxopts::value<double>())
-    ("target-fps", "--lut-budget: frame rate of the folding", cxxopts::value<double>()->default_value("250"))
-    ("clock-mhz", "--lut-budget: accelerator clock", cxxopts::value<double>()->default_value("187.5"))
-    ("board", "--lut-budget: board of the cost model (zcu104, ultra96)", cxxopts::value<std::string>()->default_value("zcu104"))
+    ("budget-of", "budget: what this bit-width config uses (weight memory; with --fpga its LUT and BRAM18); "
+                  "also the reference map", cxxopts::value<std::string>())
+    ("fpga-budget", "budget: this fraction of the board's LUT and BRAM18 for the conv units at --target-fps",
+     cxxopts::value<double>())
+    ("fpga", "--budget-of: count the config's FPGA resources, not its weight memory")
+    ("reference", "keep this map unless the allocation's predicted gain exceeds its uncertainty "
+                  "(default: the --budget-of config)", cxxopts::value<std::string>())
+    ("target-fps", "FPGA budget: frame rate of the folding", cxxopts::value<double>()->default_value("250"))
+    ("clock-mhz", "FPGA budget: accelerator clock", cxxopts::value<double>()->default_value("187.5"))
+    ("board", "FPGA budget: board of the cost model (zcu104, ultra96)", cxxopts::value<std::string>()->default_value("zcu104"))
     ("candidates", "budget: weight bit widths to choose from", cxxopts::value<std::string>()->default_value("3,4,6,8"))
-    ("act-bits", "budget: activation and shared quantizer bits", cxxopts::value<int>()->default_value("4"))
+    ("act-bits", "activation and shared quantizer bits", cxxopts::value<int>()->default_value("4"))
+    ("act-candidates", "FPGA budget: activation bit widths to choose from (4..8), e.g. 4,5,6,8",
+     cxxopts::value<std::string>()->default_value(""))
     ("width-mult", "model width of the sweep", cxxopts::value<double>()->default_value("1.0"))
+    ("format", "spacequant (bit-width config) or fpga-spacepose (that repository's bit_width.json)",
+     cxxopts::value<std::string>()->default_value("spacequant"))
     ("allow-partial", "layers the sweep did not measure get the largest candidate (budget) or 3 bits (paper)")
     ("force", "overwrite --out");
   cxxopts::ParseResult r;
@@ -31,59 +55,103 @@ int allocate(int argc, char** argv) {
   require(r, "out");
   const std::string out = r["out"].as<std::string>();
   SQ_CHECK(r.count("force") || !file_exists(out), "'" << out << "' exists; pass --force to overwrite");
-  const std::string policy = r["policy"].as<std::string>();
+  const std::string policy = r["policy"].as<std::string>(), format = r["format"].as<std::string>();
   SQ_CHECK(policy == "paper" || policy == "budget", "--policy '" << policy << "': allowed: paper, budget");
+  SQ_CHECK(format == "spacequant" || format == "fpga-spacepose", "--format '" << format << "': allowed: spacequant, fpga-spacepose");
+  const SweepMethod method = parse_sweep_method(r["method"].as<std::string>());
   ModelConfig mc;
   mc.width_mult = r["width-mult"].as<double>();
   const LayerTable table = LayerTable::build(mc);
   const std::string src = r["sensitivity"].as<std::string>();
   SQ_CHECK(file_exists(results_path(src)), "--sensitivity: '" << results_path(src) << "' does not exist");
-  const auto costs = layer_costs(read_sweep_results(src), table);
+  double noise = 0;
+  const auto costs = layer_costs(read_sweep_results(src), table, method, &noise);
   const auto missing = unmeasured_layers(costs);
-  std::vector<int> fixed;
   if (!missing.empty()) {
     std::string list;
     for (int i : missing) list += (list.empty() ? "" : ",") + std::to_string(i);
-    SQ_CHECK(r.count("allow-partial"), "the sweep has no weight probe for layers " << list
-                                           << "; run them (sensitivity run --layers ...) or pass --allow-partial");
+    SQ_CHECK(r.count("allow-partial"), "the sweep has no " << sweep_method_name(method) << " weight probe for layers " << list
+                                           << "; run them (sensitivity run --method " << sweep_method_name(method)
+                                           << " --layers ...) or pass --allow-partial");
   }
+  const int act_bits = r["act-bits"].as<int>();
   Allocation a;
-  double budget = 0;
-  std::string budget_unit = "kbits";
+  std::vector<double> budgets;
+  std::vector<std::string> units;
   if (policy == "paper") {
     a = allocate_paper(costs, table);
   } else {
-    SQ_CHECK(r.count("weight-kbits") + r.count("budget-of") + r.count("lut-budget") == 1,
-             "--policy budget needs one of --weight-kbits K, --budget-of CFG or --lut-budget L");
-    std::vector<int> candidates;
-    for (double b : parse_number_list("candidates", r["candidates"].as<std::string>()))
-      candidates.push_back(static_cast<int>(b));
+    SQ_CHECK(r.count("weight-kbits") + r.count("budget-of") + r.count("fpga-budget") == 1,
+             "--policy budget needs one of --weight-kbits K, --budget-of CFG or --fpga-budget FRACTION");
+    AllocationRequest req;
+    req.weight_candidates = int_list("candidates", r["candidates"].as<std::string>());
+    req.shared_act_bits = act_bits;
+    req.act_candidates = r["act-candidates"].as<std::string>().empty()
+                             ? std::vector<int>{act_bits}
+                             : int_list("act-candidates", r["act-candidates"].as<std::string>());
     if (!missing.empty()) {
-      fixed.assign(costs.size(), 0);
-      for (int i : missing) fixed[i] = *std::max_element(candidates.begin(), candidates.end());
+      req.fixed.assign(costs.size(), 0);
+      for (int i : missing) req.fixed[i] = *std::max_element(req.weight_candidates.begin(), req.weight_candidates.end());
     }
-    const int act_bits = r["act-bits"].as<int>();
-    if (r.count("lut-budget")) {
-      budget = r["lut-budget"].as<double>();
-      const BudgetCosts luts = lut_costs(table, candidates, act_bits, r["target-fps"].as<double>(),
-                                         r["clock-mhz"].as<double>(), board_by_name(r["board"].as<std::string>()));
-      a = allocate_with_costs(costs, table, luts, budget, candidates, act_bits, fixed);
-      budget_unit = "LUTs";
+    const bool fpga = r.count("fpga-budget") || r.count("fpga");
+    if (fpga) {
+      const Board board = board_by_name(r["board"].as<std::string>());
+      std::set<int> ws(req.weight_candidates.begin(), req.weight_candidates.end()),
+          as(req.act_candidates.begin(), req.act_candidates.end());
+      as.insert(act_bits);  // projections take the shared quantizer's bits
+      std::unique_ptr<BitWidthConfig> of;
+      if (r.count("budget-of")) {
+        of = std::make_unique<BitWidthConfig>(BitWidthConfig::load(r["budget-of"].as<std::string>(), table));
+        for (const auto& l : of->layers()) {
+          ws.insert(l.weight_bits);
+          as.insert(l.act_bits);
+        }
+      }
+      const BudgetCosts bc = fpga_costs(table, {ws.begin(), ws.end()}, {as.begin(), as.end()}, r["target-fps"].as<double>(),
+                                        r["clock-mhz"].as<double>(), board);
+      if (of) {
+        budgets.assign(2, 0);
+        for (const auto& l : table.layers()) {
+          const auto c = bc.cost(l.index, of->layer(l.index).weight_bits, of->layer(l.index).act_bits);
+          budgets[0] += c[0];
+          budgets[1] += c[1];
+        }
+      } else {
+        const double f = r["fpga-budget"].as<double>();
+        SQ_CHECK(f > 0 && f <= 1, "--fpga-budget " << f << " is not a fraction of the board; allowed: (0, 1]");
+        budgets = {f * board.capacity.lut, f * board.capacity.bram18};
+      }
+      a = allocate_with_costs(costs, table, bc, budgets, req);
+      units = bc.units;
     } else {
-      budget = r.count("weight-kbits") ? r["weight-kbits"].as<double>()
-                                       : weight_kbits(BitWidthConfig::load(r["budget-of"].as<std::string>(), table), table);
-      a = allocate_budget(costs, table, budget, candidates, act_bits, fixed);
+      budgets = {r.count("weight-kbits") ? r["weight-kbits"].as<double>()
+                                         : weight_kbits(BitWidthConfig::load(r["budget-of"].as<std::string>(), table), table)};
+      a = allocate_with_costs(costs, table, weight_memory_costs(table), budgets, req);
+      units = {"kbits"};
     }
+    const std::string reference = r.count("reference") ? r["reference"].as<std::string>()
+                                  : r.count("budget-of") ? r["budget-of"].as<std::string>() : "";
+    if (!reference.empty()) a = keep_reference_unless_better(a, costs, table, BitWidthConfig::load(reference, table));
   }
-  std::printf("%-4s %-22s %-9s %8s %5s %10s\n", "idx", "layer", "role", "params", "bits", "pred.loss");
-  for (const auto& l : table.layers())
-    std::printf("%-4d %-22s %-9s %8lld %5d %10.4f\n", l.index, l.name.c_str(), layer_role_name(l.role),
-                static_cast<long long>(l.params), a.weight_bits[l.index], predicted_loss(costs[l.index], a.weight_bits[l.index]));
-  std::printf("policy %s: weight memory %.1f kbits", policy.c_str(), a.weight_kbits);
-  if (policy == "budget") std::printf("; budget %.1f %s, used %.1f", budget, budget_unit.c_str(), a.budget_used);
-  std::printf(", predicted ESA loss %.4f\n", a.predicted_loss);
-  write_json_atomic(out, a.config.to_json());
-  std::printf("wrote %s\n", out.c_str());
+  std::printf("%-4s %-22s %-9s %8s %5s %4s %10s %8s\n", "idx", "layer", "role", "params", "wbits", "abits", "pred.loss", "sigma");
+  for (const auto& l : table.layers()) {
+    const int w = a.weight_bits[l.index], ab = a.act_bits[l.index];
+    std::printf("%-4d %-22s %-9s %8lld %5d %4d %10.4f %8.4f\n", l.index, l.name.c_str(), layer_role_name(l.role),
+                static_cast<long long>(l.params), w, ab,
+                predicted_loss(costs[l.index], w) + predicted_act_loss(costs[l.index], ab), predicted_sigma(costs[l.index], w));
+  }
+  std::printf("method %s (baseline spread %.4f); policy %s: weight memory %.1f kbits", sweep_method_name(method), noise,
+              policy.c_str(), a.weight_kbits);
+  for (size_t i = 0; i < a.budget_used.size(); ++i)
+    std::printf("; budget %.1f %s, used %.1f", budgets[i], units[i].c_str(), a.budget_used[i]);
+  std::printf("\npredicted loss %.4f +- %.4f", a.predicted_loss, a.predicted_sigma);
+  if (a.difference_sigma > 0 || a.kept_reference)
+    std::printf("; the reference map's %.4f: %s (difference sigma %.4f)", a.reference_loss,
+                a.kept_reference ? "gain inside the uncertainty, the reference map is kept" : "the allocation is better",
+                a.difference_sigma);
+  std::printf("\n");
+  write_json_atomic(out, format == "fpga-spacepose" ? config_to_fpga_spacepose(a.config, table) : a.config.to_json());
+  std::printf("wrote %s (%s)\n", out.c_str(), format.c_str());
   return 0;
 }
 

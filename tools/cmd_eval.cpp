@@ -6,6 +6,7 @@
 #include "export/engine_agreement.h"
 #include "export/integer_backbone.h"
 #include "train/checkpoint.h"
+#include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/fs.h"
 #include "util/progress.h"
@@ -155,6 +156,31 @@ int agreement(int argc, char** argv) {
               describe_comparison(j.at("fake_quant_vs_exact"), "The fake-quant forward").c_str());
   if (r.count("json")) write_json_atomic(r["json"].as<std::string>(), j);
   return j.at("integer_vs_exact").at("differ").get<int64_t>() == 0 ? 0 : 1;
+}
+
+int inspect(int argc, char** argv) {
+  cxxopts::Options o("spacequant inspect",
+                     "Per activation quantizer of a quantized checkpoint on real images: scale, codes at the low and "
+                     "high ends of the range, zeros, distinct codes; per layer the weights' quantization error. "
+                     "Flags dead quantizers (all codes equal), heavy clipping and a constant backbone output; exit "
+                     "status 1 when any is found.");
+  add_model_data_options(o, "val", false);
+  o.add_options()
+    ("batches", "batches to inspect (0 = the whole split)", cxxopts::value<int>()->default_value("0"))
+    ("json", "also write the report here", cxxopts::value<std::string>());
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  ModelData m = open_model_data(r);
+  SQ_CHECK(m.loaded.model->quantized(),
+           "inspect: checkpoint '" << r["checkpoint"].as<std::string>() << "' is Float32; it has no quantizers");
+  const QuantReport rep = inspect_quantization(m.loaded.model, *m.loader, r["batches"].as<int>(), torch::kCPU);
+  std::fputs(rep.to_text().c_str(), stdout);
+  const auto warnings = rep.warnings();
+  for (const auto& w : warnings) std::printf("WARNING: %s\n", w.c_str());
+  if (warnings.empty()) std::printf("no dead quantizer, no heavy clipping (> %.0f%% at an end), the output varies\n",
+                                    100 * kHeavyClipping);
+  if (r.count("json")) write_json_atomic(r["json"].as<std::string>(), quant_report_to_json(rep));
+  return warnings.empty() ? 0 : 1;
 }
 
 }  // namespace sq::cli

@@ -20,9 +20,17 @@ int run(int argc, char** argv) {
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("init", "Float32 checkpoint every run starts from", cxxopts::value<std::string>())
     ("out", "sweep directory (shared by all shards)", cxxopts::value<std::string>())
+    ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training) or hessian "
+               "(HAWQ-V2 trace x quantization error)", cxxopts::value<std::string>()->default_value("qat"))
     ("probe", "weight:B (1 = binarized) or act:B", cxxopts::value<std::string>()->default_value("weight:1"))
+    ("baseline-repeats", "baseline runs with seeds seed, seed+1, ...: their spread is the noise",
+     cxxopts::value<int>()->default_value("2"))
+    ("ptq-images", "ptq: batch-norm re-estimation images", cxxopts::value<int>()->default_value("256"))
+    ("hessian-samples", "hessian: Hutchinson samples (one batch and Rademacher vector each)",
+     cxxopts::value<int>()->default_value("32"))
     ("base", "base bit-width config", cxxopts::value<std::string>()->default_value("int8"))
-    ("layers", "layer indices, e.g. 0-51 or 0,3,7-9", cxxopts::value<std::string>()->default_value("0-51"))
+    ("layers", "layer indices, e.g. 0-51 or 0,3,7-9, or 'roles' (first, last, and expand/depthwise/projection "
+               "early, midway, late)", cxxopts::value<std::string>()->default_value("0-51"))
     ("shard", "i/n: every n-th selected layer from i (SLURM array)", cxxopts::value<std::string>()->default_value("0/1"))
     ("epochs", "QAT epochs per run", cxxopts::value<int>()->default_value(std::to_string(QatDefaults::epochs)))
     ("milestones", "MultiStepLR milestones (fractions of the epochs or epoch numbers)",
@@ -44,6 +52,10 @@ int run(int argc, char** argv) {
   c.out = r["out"].as<std::string>();
   c.init = r["init"].as<std::string>();
   c.probe = Probe::parse(r["probe"].as<std::string>());
+  c.method = parse_sweep_method(r["method"].as<std::string>());
+  c.baseline_repeats = r["baseline-repeats"].as<int>();
+  c.ptq_images = r["ptq-images"].as<int>();
+  c.hessian_samples = r["hessian-samples"].as<int>();
   c.base = r["base"].as<std::string>();
   c.layers = parse_layer_list(r["layers"].as<std::string>(), 52);
   parse_shard(r["shard"].as<std::string>(), &c.shard_index, &c.shard_count);

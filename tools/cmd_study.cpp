@@ -3,6 +3,7 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"
+#include "sensitivity/results.h"
 #include "study/study.h"
 
 namespace sq::cli {
@@ -26,7 +27,10 @@ int study(int argc, char** argv) {
     ("qat-epochs", "epochs of each QAT run", cxxopts::value<int>())
     ("qat-lr", "QAT learning rate", cxxopts::value<double>())
     ("sweep-epochs", "epochs of each sensitivity run", cxxopts::value<int>())
-    ("sweep-layers", "layers of the sweep (\"0-51\", \"0,6,12\")", cxxopts::value<std::string>())
+    ("sweep-layers", "layers of the qat sweep (\"0-51\", \"0,6,12\", \"roles\")", cxxopts::value<std::string>())
+    ("ptq-images", "ptq sweep: batch-norm re-estimation images", cxxopts::value<int>())
+    ("hessian-samples", "hessian sweep: Hutchinson samples", cxxopts::value<int>())
+    ("allocation-method", "whose sensitivities the allocation uses: qat, ptq or hessian", cxxopts::value<std::string>())
     ("target-fps", "frame rate of the folding", cxxopts::value<double>())
     ("clock-mhz", "accelerator clock", cxxopts::value<double>())
     ("board", "zcu104 or ultra96", cxxopts::value<std::string>())
@@ -56,6 +60,12 @@ int study(int argc, char** argv) {
   if (r.count("qat-lr")) c.qat_lr = r["qat-lr"].as<double>();
   if (r.count("sweep-epochs")) c.sweep_epochs = r["sweep-epochs"].as<int>();
   if (r.count("sweep-layers")) c.sweep_layers = r["sweep-layers"].as<std::string>();
+  if (r.count("ptq-images")) c.ptq_images = r["ptq-images"].as<int>();
+  if (r.count("hessian-samples")) c.hessian_samples = r["hessian-samples"].as<int>();
+  if (r.count("allocation-method")) {
+    c.allocation_method = r["allocation-method"].as<std::string>();
+    parse_sweep_method(c.allocation_method);  // validates
+  }
   if (r.count("target-fps")) c.target_fps = r["target-fps"].as<double>();
   if (r.count("clock-mhz")) c.clock_mhz = r["clock-mhz"].as<double>();
   if (r.count("board")) c.board = r["board"].as<std::string>();

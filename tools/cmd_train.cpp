@@ -17,6 +17,8 @@ int train(int argc, char** argv) {
     ("out", "run directory", cxxopts::value<std::string>())
     ("bits", "bit-width config: float, int8, w<b>a<b>, paper or a JSON file", cxxopts::value<std::string>()->default_value("float"))
     ("calib-steps", "QAT: batches that calibrate the activation scales", cxxopts::value<int>()->default_value("8"))
+    ("calibration", "QAT: initial activation scales by mse (least squared error) or percentile (99.999th)",
+     cxxopts::value<std::string>()->default_value("mse"))
     ("init", "start from this checkpoint", cxxopts::value<std::string>()->default_value(""))
     ("epochs", "epochs", cxxopts::value<int>()->default_value(std::to_string(d.epochs)))
     ("batch", "batch size", cxxopts::value<int>()->default_value(std::to_string(d.batch)))
@@ -48,6 +50,7 @@ int train(int argc, char** argv) {
   c.init = r["init"].as<std::string>();
   c.bits = r["bits"].as<std::string>();
   c.calib_steps = r["calib-steps"].as<int>();
+  c.calibration = r["calibration"].as<std::string>();
   const bool qat = c.bits != "float";
   // Fine-tuning defaults for QAT unless the flags are given.
   c.epochs = qat && !r.count("epochs") ? QatDefaults::epochs : r["epochs"].as<int>();

@@ -12,6 +12,7 @@ int train(int argc, char** argv);
 int eval(int argc, char** argv);
 int predict(int argc, char** argv);
 int agreement(int argc, char** argv);
+int inspect(int argc, char** argv);
 int score(int argc, char** argv);
 int bench(int argc, char** argv);
 int sensitivity(int argc, char** argv);

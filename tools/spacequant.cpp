@@ -26,6 +26,7 @@ const Command kCommands[] = {
     {"train", sq::cli::train, "train Mobile-URSONet (Float32, or QAT with --bits)"},
     {"eval", sq::cli::eval, "evaluate a checkpoint (ESA metrics)"},
     {"predict", sq::cli::predict, "write a Kelvins submission CSV"},
+    {"inspect", sq::cli::inspect, "quantizer health: scales, clipping, zeros, distinct codes; flags dead quantizers"},
     {"agreement", sq::cli::agreement, "codes per layer: exact evaluation vs integer graph vs fake-quant forward"},
     {"score", sq::cli::score, "score a submission CSV against labels"},
     {"sensitivity", sq::cli::sensitivity, "layer sensitivity sweep: run, merge, plot"},

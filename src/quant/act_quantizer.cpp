@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "quant/code_trace.h"
@@ -11,6 +12,14 @@ namespace sq {
 
 namespace {
 constexpr double kMinScale = 1e-8;
+constexpr int kMseCandidates = 40;
+constexpr int64_t kMseSamples = 1 << 18;  // values per batch the error is measured on
+}
+
+Calibration parse_calibration(const std::string& text) {
+  if (text == "mse") return Calibration::Mse;
+  if (text == "percentile") return Calibration::Percentile;
+  SQ_FAIL("--calibration '" << text << "': allowed: mse (least squared error scale), percentile (99.999th)");
 }
 
 ActQuantizerImpl::ActQuantizerImpl(const ActQuantOptions& options) : options_(options) {
@@ -27,8 +36,21 @@ torch::Tensor ActQuantizerImpl::forward(const torch::Tensor& x) {
   if (calibrating_) {
     torch::NoGradGuard no_grad;
     const auto y = options_.is_signed ? x : torch::relu(x);
-    calib_sum_ += percentile(options_.is_signed ? y.abs() : y, options_.percentile);
+    const double p = percentile(options_.is_signed ? y.abs() : y, options_.percentile);
+    calib_sum_ += p;
     ++calib_count_;
+    if (calibration_ == Calibration::Mse) {
+      if (candidates_.empty() && p > 0)
+        for (int k = 1; k <= kMseCandidates; ++k) candidates_.push_back(p * k / kMseCandidates / range().qmax);
+      // An evenly strided subset keeps the cost bounded on the large early feature maps.
+      auto v = y.detach().flatten().to(torch::kFloat32);
+      if (v.numel() > kMseSamples) v = v.slice(0, 0, v.numel(), v.numel() / kMseSamples);
+      errors_.resize(candidates_.size(), 0.0);
+      for (size_t k = 0; k < candidates_.size(); ++k) {
+        const auto q = torch::round(v / candidates_[k]).clamp(range().qmin, range().qmax) * candidates_[k];
+        errors_[k] += (q - v).pow(2).sum().item<double>();
+      }
+    }
     return y;
   }
   auto s = scale_.clamp_min(kMinScale);
@@ -41,10 +63,13 @@ torch::Tensor ActQuantizerImpl::forward(const torch::Tensor& x) {
   return y;
 }
 
-void ActQuantizerImpl::start_calibration() {
+void ActQuantizerImpl::start_calibration(Calibration how) {
   calibrating_ = true;
+  calibration_ = how;
   calib_sum_ = 0;
   calib_count_ = 0;
+  candidates_.clear();
+  errors_.clear();
 }
 
 bool ActQuantizerImpl::finish_calibration() {
@@ -52,8 +77,11 @@ bool ActQuantizerImpl::finish_calibration() {
   if (calib_count_ == 0 || !options_.learned) return false;
   const double p = calib_sum_ / calib_count_;
   if (!(p > 0)) return false;  // a dead tensor keeps its default scale
+  double s = p / static_cast<double>(range().qmax);
+  if (calibration_ == Calibration::Mse && !candidates_.empty())
+    s = candidates_[std::min_element(errors_.begin(), errors_.end()) - errors_.begin()];
   torch::NoGradGuard no_grad;
-  scale_.fill_(p / static_cast<double>(range().qmax));
+  scale_.fill_(s);
   return true;
 }
 

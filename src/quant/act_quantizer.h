@@ -1,17 +1,28 @@
 // Per-tensor activation quantizer (SPEC section 5):
 //   unsigned (after ReLU, which it replaces): q = clamp(round(x/s), 0, 2^b - 1);
 //   signed (the shared block quantizers):     q = clamp(round(x/s), -2^(b-1), 2^(b-1) - 1).
-// The scale is learned (LSQ gradient, STE to x) and initialized by calibration from the
-// 99.999th percentile (of x, or |x| when signed) averaged over the first calibration
-// batches; or fixed (the input quantizer, 1/255 for 8-bit pixels).
+// The scale is learned (LSQ gradient, STE to x) and initialized by calibration over the
+// first batches, or fixed (the input quantizer, 1/255 for 8-bit pixels). Calibration:
+//   mse         (default) the scale of least squared quantization error summed over the
+//               calibration batches, among 40 scales p * k / 40 / qmax (k = 1..40, p the
+//               first batch's 99.999th percentile of x, |x| when signed). At 4 bits a
+//               percentile scale spends the range on outliers and rounds the bulk to 0.
+//   percentile  the 99.999th percentile averaged over the batches, / qmax.
 #pragma once
 
 #include <torch/nn/module.h>
 #include <torch/nn/pimpl.h>
 
+#include <string>
+#include <vector>
+
 #include "quant/fake_quant.h"
 
 namespace sq {
+
+enum class Calibration { Mse, Percentile };
+// "mse", "percentile"; errors name the value.
+Calibration parse_calibration(const std::string& text);
 
 struct ActQuantOptions {
   int bits = 8;
@@ -29,7 +40,7 @@ class ActQuantizerImpl : public torch::nn::Module {
   // Calibration: while on, forward passes the float (ReLU'd when unsigned) value and
   // records its percentile; finishing sets the scale from the mean. Returns false when
   // the quantizer saw no data (its scale is then unchanged).
-  void start_calibration();
+  void start_calibration(Calibration how = Calibration::Mse);
   bool finish_calibration();
 
   double scale_value() const;
@@ -41,8 +52,10 @@ class ActQuantizerImpl : public torch::nn::Module {
   ActQuantOptions options_;
   torch::Tensor scale_;  // 0-dim: parameter "scale" (learned) or buffer "scale" (fixed)
   bool calibrating_ = false;
+  Calibration calibration_ = Calibration::Mse;
   double calib_sum_ = 0;
   int calib_count_ = 0;
+  std::vector<double> candidates_, errors_;  // mse: candidate scales, summed squared errors
 };
 TORCH_MODULE(ActQuantizer);
 

@@ -76,8 +76,8 @@ std::vector<ActQuantizer> act_quantizers(torch::nn::Module& module) {
   return out;
 }
 
-void start_calibration(torch::nn::Module& module) {
-  for (auto& q : act_quantizers(module)) q->start_calibration();
+void start_calibration(torch::nn::Module& module, Calibration how) {
+  for (auto& q : act_quantizers(module)) q->start_calibration(how);
 }
 
 int finish_calibration(torch::nn::Module& module) {

@@ -51,7 +51,7 @@ BackboneParts quant_backbone_parts(const BitWidthConfig& bits);
 
 // Every activation quantizer of a module tree, in registration order.
 std::vector<ActQuantizer> act_quantizers(torch::nn::Module& module);
-void start_calibration(torch::nn::Module& module);
+void start_calibration(torch::nn::Module& module, Calibration how = Calibration::Mse);
 // Returns how many quantizers got a calibrated scale.
 int finish_calibration(torch::nn::Module& module);
 

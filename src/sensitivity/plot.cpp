@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "sensitivity/ranking.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -42,6 +43,12 @@ struct Axis {
 };
 
 // Log ticks as powers of ten; linear ticks with as many decimals as their spacing needs.
+std::string fmt_number(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4f", v);
+  return b;
+}
+
 std::string tick_label(double v, bool log, double spacing) {
   char buf[32];
   if (log) {
@@ -61,15 +68,23 @@ void text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5, 
   cv::putText(img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, kInk, 1, cv::LINE_AA);
 }
 
+// One method's rows: y is the ESA score (qat, ptq; the first baseline dashed) or the
+// predicted loss increase at the probe (hessian, no baseline).
 void plot_one(const std::string& path, const std::string& title, const std::string& xlabel,
               const std::vector<SweepRow>& rows, double (*x_of)(const SweepRow&), bool log_x) {
+  const bool hessian = !rows.empty() && rows.front().method == sweep_method_name(SweepMethod::Hessian);
+  auto y_of = [hessian](const SweepRow& r) {
+    if (!hessian) return r.esa_score;
+    const auto it = r.predicted_delta.find(Probe::parse(r.probe).bits);
+    return it == r.predicted_delta.end() ? 0.0 : it->second;
+  };
   cv::Mat img(kPlotHeight, kPlotWidth, CV_8UC3, cv::Scalar(255, 255, 255));
   const int left = 90, right = kPlotWidth - 30, top = 50, bottom = kPlotHeight - 70;
   std::vector<const SweepRow*> points;
   const SweepRow* baseline = nullptr;
   for (const auto& r : rows) {
     if (r.is_baseline()) {
-      if (!baseline) baseline = &r;
+      if (!baseline && !hessian) baseline = &r;
     } else if (!log_x || x_of(r) > 0) {
       points.push_back(&r);
     }
@@ -78,8 +93,8 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
   for (const auto* r : points) {
     xlo = std::min(xlo, x_of(*r));
     xhi = std::max(xhi, x_of(*r));
-    ylo = std::min(ylo, r->esa_score);
-    yhi = std::max(yhi, r->esa_score);
+    ylo = std::min(ylo, y_of(*r));
+    yhi = std::max(yhi, y_of(*r));
   }
   if (baseline) {
     ylo = std::min(ylo, baseline->esa_score);
@@ -118,27 +133,27 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
   // Vertical y label: draw on a small image and rotate.
   {
     cv::Mat label(30, bottom - top, CV_8UC3, cv::Scalar(255, 255, 255));
-    text(label, "ESA score (validation)", {label.cols / 2, 20}, 0.55, 1);
+    text(label, hessian ? "predicted loss increase (Hessian)" : "ESA score (validation)", {label.cols / 2, 20}, 0.55, 1);
     cv::rotate(label, label, cv::ROTATE_90_COUNTERCLOCKWISE);
     label.copyTo(img(cv::Rect(15, top, label.cols, label.rows)));
   }
   if (baseline) {
     const int py = static_cast<int>(std::lround(ay.to_px(baseline->esa_score)));
     for (int x = left; x < right; x += 14) cv::line(img, {x, py}, {std::min(x + 8, right), py}, kBaseline, 2);
-    text(img, "baseline " + baseline->base, {right - 6, py - 8}, 0.45, 2);
+    text(img, "baseline " + baseline->base + " (" + baseline->method + ")", {right - 6, py - 8}, 0.45, 2);
   }
   std::map<std::string, int> series;
   for (const auto* r : points) {
-    const int s = series.emplace(r->probe, static_cast<int>(series.size())).first->second;
+    const int s = series.emplace(r->method + " probe " + r->probe, static_cast<int>(series.size())).first->second;
     const cv::Point p(static_cast<int>(std::lround(ax.to_px(x_of(*r)))),
-                      static_cast<int>(std::lround(ay.to_px(r->esa_score))));
+                      static_cast<int>(std::lround(ay.to_px(y_of(*r)))));
     cv::circle(img, p, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
     if (!log_x) text(img, std::to_string(r->layer), {p.x, p.y - 9}, 0.35, 1);
   }
   int ly = top + 20;
   for (const auto& [probe, s] : series) {
     cv::circle(img, {left + 20, ly - 5}, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
-    text(img, "probe " + probe, {left + 32, ly}, 0.45);
+    text(img, probe, {left + 32, ly}, 0.45);
     ly += 20;
   }
   SQ_CHECK(cv::imwrite(path + ".tmp.png", img), "cannot write '" << path << "'");
@@ -149,38 +164,67 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
 
 std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<SweepRow>& rows) {
   SQ_CHECK(!rows.empty(), "sensitivity plot: '" << results_path(dir) << "' has no rows");
-  const std::vector<std::string> paths = {join_path(dir, "esa_vs_index.png"), join_path(dir, "esa_vs_params.png"),
-                                          join_path(dir, "esa_vs_macs.png")};
-  plot_one(paths[0], "Sensitivity: ESA score with one layer probed", "layer index", rows,
-           [](const SweepRow& r) { return static_cast<double>(r.layer); }, false);
-  plot_one(paths[1], "Sensitivity vs layer size", "weight parameters of the layer (log)", rows,
-           [](const SweepRow& r) { return static_cast<double>(r.params); }, true);
-  plot_one(paths[2], "Sensitivity vs layer compute", "MACs of the layer (log)", rows,
-           [](const SweepRow& r) { return static_cast<double>(r.macs); }, true);
+  std::vector<std::string> paths;
+  for (SweepMethod m : {SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian}) {
+    std::vector<SweepRow> mine;
+    for (const auto& r : rows)
+      if (r.method == sweep_method_name(m)) mine.push_back(r);
+    if (mine.empty()) continue;
+    // The paper's method keeps the figure names it always had.
+    const std::string prefix = m == SweepMethod::Qat ? "" : std::string(sweep_method_name(m)) + "_";
+    const std::string how = std::string(" (") + sweep_method_name(m) + ")";
+    const std::string y = m == SweepMethod::Hessian ? "Sensitivity: predicted loss increase" : "Sensitivity: ESA score";
+    paths.push_back(join_path(dir, prefix + "esa_vs_index.png"));
+    plot_one(paths.back(), y + " with one layer probed" + how, "layer index", mine,
+             [](const SweepRow& r) { return static_cast<double>(r.layer); }, false);
+    paths.push_back(join_path(dir, prefix + "esa_vs_params.png"));
+    plot_one(paths.back(), y + " vs layer size" + how, "weight parameters of the layer (log)", mine,
+             [](const SweepRow& r) { return static_cast<double>(r.params); }, true);
+    paths.push_back(join_path(dir, prefix + "esa_vs_macs.png"));
+    plot_one(paths.back(), y + " vs layer compute" + how, "MACs of the layer (log)", mine,
+             [](const SweepRow& r) { return static_cast<double>(r.macs); }, true);
+  }
   return paths;
 }
 
 void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows) {
-  std::map<std::string, double> baseline;  // by base config
-  for (const auto& r : rows)
-    if (r.is_baseline() && !baseline.count(r.base)) baseline[r.base] = r.esa_score;
-  std::vector<const SweepRow*> layers;
-  for (const auto& r : rows)
-    if (!r.is_baseline()) layers.push_back(&r);
-  auto delta = [&](const SweepRow& r) { return baseline.count(r.base) ? r.esa_score - baseline[r.base] : r.esa_score; };
-  std::stable_sort(layers.begin(), layers.end(), [&](auto* a, auto* b) { return delta(*a) > delta(*b); });
+  const auto rankings = rank_methods(rows);
   std::ostringstream os;
   os << "# Layer sensitivity\n\n";
-  for (const auto& [base, esa] : baseline) os << "Baseline `" << base << "`: ESA " << esa << "\n\n";
-  os << "Layers ranked by the ESA score their probe costs (run ESA - baseline ESA), most sensitive first.\n\n";
-  os << "| rank | layer | name | role | params | MACs | probe | ESA | delta | e_q (deg) | e_t (m) |\n";
-  os << "|---|---|---|---|---|---|---|---|---|---|---|\n";
-  char buf[256];
-  int rank = 1;
-  for (const auto* r : layers) {
-    std::snprintf(buf, sizeof buf, "| %d | %d | %s | %s | %lld | %lld | %s | %.4f | %+.4f | %.2f | %.3f |\n", rank++,
-                  r->layer, r->name.c_str(), r->role.c_str(), static_cast<long long>(r->params),
-                  static_cast<long long>(r->macs), r->probe.c_str(), r->esa_score, delta(*r), r->e_q_deg, r->e_t_m);
+  char buf[320];
+  for (const auto& m : rankings) {
+    const bool hessian = m.method == sweep_method_name(SweepMethod::Hessian);
+    os << "## Method " << m.method << "\n\n";
+    if (hessian) {
+      os << "Predicted loss increase at the probe: Tr(H) / n x ||Q(W) - W||^2 (HAWQ-V2), +- the Hutchinson "
+            "standard error; most sensitive first.\n\n";
+    } else {
+      os << "Baseline ESA";
+      for (double b : m.baselines) os << " " << fmt_number(b);
+      if (m.baselines.size() >= 2) os << " (seed spread " << fmt_number(m.spread) << ")";
+      os << ". Layers ranked by the ESA their probe costs (run ESA - mean baseline ESA); a delta not above its "
+            "sigma (the spread x sqrt(1 + 1/repeats)) is noise.\n\n";
+    }
+    os << "| rank | layer | name | role | params | MACs | probe | " << (hessian ? "val loss" : "ESA")
+       << " | delta | sigma | above noise |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+    int rank = 1;
+    for (const auto& l : m.layers) {
+      const SweepRow& r = *l.row;
+      std::snprintf(buf, sizeof buf, "| %d | %d | %s | %s | %lld | %lld | %s | %.4f | %+.4g | %.4g | %s |\n", rank++,
+                    r.layer, r.name.c_str(), r.role.c_str(), static_cast<long long>(r.params),
+                    static_cast<long long>(r.macs), r.probe.c_str(), hessian ? r.val_loss : r.esa_score, l.delta, l.sigma,
+                    l.delta > l.sigma ? "yes" : "no");
+      os << buf;
+    }
+    os << "\n";
+  }
+  const auto agreements = method_agreements(rankings);
+  os << "## Agreement between methods\n\n";
+  if (agreements.empty()) os << "(no two methods measured 3 or more of the same layers with the same probe)\n";
+  else os << "| methods | probe | layers | Spearman rho |\n|---|---|---|---|\n";
+  for (const auto& a : agreements) {
+    std::snprintf(buf, sizeof buf, "| %s vs %s | %s | %d | %.2f |\n", a.a.c_str(), a.b.c_str(), a.probe.c_str(), a.layers,
+                  a.rho);
     os << buf;
   }
   write_file_atomic(path, os.str());

@@ -34,12 +34,69 @@ Probe Probe::parse(const std::string& text) {
   return p;
 }
 
-std::string SweepRow::key() const { return std::to_string(layer) + "|" + probe + "|" + base; }
+const char* sweep_method_name(SweepMethod m) {
+  switch (m) {
+    case SweepMethod::Qat: return "qat";
+    case SweepMethod::Ptq: return "ptq";
+    case SweepMethod::Hessian: return "hessian";
+  }
+  return "?";
+}
+
+SweepMethod parse_sweep_method(const std::string& text) {
+  for (SweepMethod m : {SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian})
+    if (text == sweep_method_name(m)) return m;
+  SQ_FAIL("--method '" << text << "': allowed: qat (probe + QAT fine-tuning, the paper's), ptq (probe + batch-norm "
+                                  "re-estimation, no training), hessian (HAWQ-V2 trace x quantization error)");
+}
+
+std::string SweepRow::key() const {
+  return std::to_string(layer) + "|" + probe + "|" + base + "|" + method + "|" + std::to_string(repeat);
+}
+
+namespace {
+
+// "1=0.5;2=0.25" <-> {1: 0.5, 2: 0.25}: the hessian rows' per-bit predictions in one CSV cell.
+std::string deltas_cell(const std::map<int, double>& d) {
+  std::string out;
+  char num[48];
+  for (const auto& [b, v] : d) {
+    std::snprintf(num, sizeof num, "%d=%.9g", b, v);
+    out += (out.empty() ? "" : ";") + std::string(num);
+  }
+  return out;
+}
+
+std::map<int, double> deltas_from_cell(const std::string& cell, const std::string& where) {
+  std::map<int, double> d;
+  std::stringstream ss(cell);
+  for (std::string item; std::getline(ss, item, ';');) {
+    const auto eq = item.find('=');
+    try {
+      SQ_CHECK(eq != std::string::npos, "");
+      d[std::stoi(item.substr(0, eq))] = std::stod(item.substr(eq + 1));
+    } catch (const std::exception&) {
+      SQ_FAIL(where << ": predicted_delta '" << cell << "' is not bits=value;...");
+    }
+  }
+  return d;
+}
+
+}  // namespace
 
 nlohmann::json sweep_row_to_json(const SweepRow& r) {
-  return {{"layer", r.layer},         {"name", r.name},   {"role", r.role},       {"params", r.params},
-          {"macs", r.macs},           {"probe", r.probe}, {"base", r.base},       {"esa_score", r.esa_score},
-          {"e_q_deg", r.e_q_deg},     {"e_t_m", r.e_t_m}, {"epochs", r.epochs},   {"seconds", r.seconds}};
+  nlohmann::json j = {{"layer", r.layer},         {"name", r.name},         {"role", r.role},
+                      {"params", r.params},       {"macs", r.macs},         {"probe", r.probe},
+                      {"base", r.base},           {"method", r.method},     {"repeat", r.repeat},
+                      {"esa_score", r.esa_score}, {"e_q_deg", r.e_q_deg},   {"e_t_m", r.e_t_m},
+                      {"val_loss", r.val_loss},   {"epochs", r.epochs},     {"seconds", r.seconds}};
+  if (!r.predicted_delta.empty()) {
+    nlohmann::json d = nlohmann::json::object();
+    for (const auto& [b, v] : r.predicted_delta) d[std::to_string(b)] = v;
+    j["predicted_delta"] = d;
+    j["delta_std"] = r.delta_std;
+  }
+  return j;
 }
 
 SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where) {
@@ -52,6 +109,13 @@ SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where) 
     r.macs = j.at("macs");
     r.probe = j.at("probe");
     r.base = j.value("base", "int8");
+    r.method = j.value("method", "qat");  // rows written before the methods were qat
+    parse_sweep_method(r.method);
+    r.repeat = j.value("repeat", 0);
+    r.val_loss = j.value("val_loss", 0.0);
+    r.delta_std = j.value("delta_std", 0.0);
+    if (j.contains("predicted_delta"))
+      for (const auto& item : j.at("predicted_delta").items()) r.predicted_delta[std::stoi(item.key())] = item.value();
     r.esa_score = j.at("esa_score");
     r.e_q_deg = j.at("e_q_deg");
     r.e_t_m = j.at("e_t_m");
@@ -59,19 +123,90 @@ SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where) 
     r.seconds = j.at("seconds");
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL(where << ": not a sweep row: " << e.what());
+  } catch (const std::invalid_argument& e) {
+    SQ_FAIL(where << ": not a sweep row: a predicted_delta key is not a bit width");
   }
   return r;
 }
 
+namespace {
+
+bool ends_with(const std::string& s, const std::string& ext) {
+  return s.size() > ext.size() && s.compare(s.size() - ext.size(), ext.size(), ext) == 0;
+}
+
+const char* const kCsvColumns[] = {"layer",     "name",    "role",    "params",   "macs",
+                                   "probe",     "base",    "method",  "repeat",   "esa_score",
+                                   "e_q_deg",   "e_t_m",   "val_loss", "predicted_delta", "delta_std",
+                                   "epochs",    "seconds"};
+
+// The CSV by its header: the columns of every version (method .. delta_std came later).
+std::vector<SweepRow> read_sweep_csv(const std::string& path) {
+  std::ifstream in(path);
+  SQ_CHECK(in, "cannot read '" << path << "'");
+  auto split = [](const std::string& line) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    if (!line.empty() && line.back() == ',') cells.emplace_back();
+    return cells;
+  };
+  std::string line;
+  SQ_CHECK(std::getline(in, line), "'" << path << "' is empty (expected a header: layer,name,role,...)");
+  const auto header = split(line);
+  std::map<std::string, size_t> column;
+  for (size_t i = 0; i < header.size(); ++i) column[header[i]] = i;
+  for (const char* required : {"layer", "name", "role", "params", "macs", "probe", "esa_score", "e_q_deg", "e_t_m",
+                               "epochs", "seconds"})
+    SQ_CHECK(column.count(required), "'" << path << "': the header has no column '" << required << "'");
+  std::vector<SweepRow> rows;
+  std::set<std::string> seen;
+  for (int n = 2; std::getline(in, line); ++n) {
+    if (line.empty()) continue;
+    const std::string where = path + ":" + std::to_string(n);
+    const auto cells = split(line);
+    SQ_CHECK(cells.size() == header.size(), where << ": " << cells.size() << " cells, the header has " << header.size());
+    nlohmann::json j;
+    for (const auto& [name, i] : column) {
+      const std::string& cell = cells[i];
+      if (name == "name" || name == "role" || name == "probe" || name == "base" || name == "method") {
+        j[name] = cell;
+      } else if (name == "predicted_delta") {
+        if (!cell.empty()) {
+          nlohmann::json d = nlohmann::json::object();
+          for (const auto& [b, v] : deltas_from_cell(cell, where)) d[std::to_string(b)] = v;
+          j[name] = d;
+        }
+      } else {
+        size_t pos = 0;
+        double v = 0;
+        try {
+          v = std::stod(cell, &pos);
+        } catch (const std::exception&) {
+          pos = 0;
+        }
+        SQ_CHECK(!cell.empty() && pos == cell.size(), where << ": column '" << name << "': '" << cell << "' is not a number");
+        const bool integer = name == "layer" || name == "params" || name == "macs" || name == "repeat" || name == "epochs";
+        if (integer) j[name] = static_cast<int64_t>(v);
+        else j[name] = v;
+      }
+    }
+    SweepRow r = sweep_row_from_json(j, where);
+    if (seen.insert(r.key()).second) rows.push_back(r);
+  }
+  return rows;
+}
+
+}  // namespace
+
 std::string results_path(const std::string& dir_or_file) {
-  const std::string ext = ".jsonl";
-  if (dir_or_file.size() > ext.size() && dir_or_file.compare(dir_or_file.size() - ext.size(), ext.size(), ext) == 0)
-    return dir_or_file;
+  if (ends_with(dir_or_file, ".jsonl") || ends_with(dir_or_file, ".csv")) return dir_or_file;
   return join_path(dir_or_file, "results.jsonl");
 }
 
 std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file) {
   const std::string path = results_path(dir_or_file);
+  if (ends_with(path, ".csv")) return read_sweep_csv(path);
   std::vector<SweepRow> rows;
   std::ifstream in(path);
   if (!in) return rows;  // no finished run yet
@@ -116,12 +251,16 @@ void append_sweep_result(const std::string& dir, const SweepRow& row) {
 
 void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows) {
   std::ostringstream os;
-  os << "layer,name,role,params,macs,probe,base,esa_score,e_q_deg,e_t_m,epochs,seconds\n";
-  char num[160];
+  for (const char* c : kCsvColumns) os << (c == kCsvColumns[0] ? "" : ",") << c;
+  os << '\n';
+  char num[200];
   for (const auto& r : rows) {
-    std::snprintf(num, sizeof num, "%.6f,%.4f,%.4f,%d,%.1f", r.esa_score, r.e_q_deg, r.e_t_m, r.epochs, r.seconds);
     os << r.layer << ',' << r.name << ',' << r.role << ',' << r.params << ',' << r.macs << ',' << r.probe << ','
-       << r.base << ',' << num << '\n';
+       << r.base << ',' << r.method << ',' << r.repeat << ',';
+    std::snprintf(num, sizeof num, "%.6f,%.4f,%.4f,%.6g,", r.esa_score, r.e_q_deg, r.e_t_m, r.val_loss);
+    os << num << deltas_cell(r.predicted_delta);
+    std::snprintf(num, sizeof num, ",%.6g,%d,%.1f", r.delta_std, r.epochs, r.seconds);
+    os << num << '\n';
   }
   write_file_atomic(path, os.str());
 }

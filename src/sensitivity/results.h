@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
@@ -19,31 +20,49 @@ struct Probe {
   static Probe parse(const std::string& text);  // errors name the value and the forms
 };
 
+// How a row measured its layer's sensitivity (sensitivity/methods.h):
+//   qat      the paper's: probe the layer, QAT fine-tune, ESA on the validation split;
+//   ptq      probe the layer of the int8 model, re-estimate batch norm, evaluate (no training);
+//   hessian  HAWQ-V2: Hutchinson trace of the loss Hessian of the layer's weights times
+//            the weights' quantization error, a predicted loss increase per bit width.
+enum class SweepMethod { Qat, Ptq, Hessian };
+const char* sweep_method_name(SweepMethod m);
+SweepMethod parse_sweep_method(const std::string& text);  // errors name the value and the methods
+
 struct SweepRow {
   int layer = -1;  // -1: the baseline run of the base config
   std::string name = "baseline", role = "baseline";
   int64_t params = 0, macs = 0;
   std::string probe = "none";  // "weight:1"...; "none" for the baseline
   std::string base = "int8";   // the base bit-width config
+  std::string method = "qat";  // qat, ptq, hessian
+  int repeat = 0;              // baselines: 0, and 1 for the repeat with another seed (the spread)
   double esa_score = 0, e_q_deg = 0, e_t_m = 0;
+  double val_loss = 0;         // ptq, hessian: validation loss (0 when not measured)
+  // hessian: the predicted loss increase at every weight bit width (1..8) and its
+  // standard error at the probe's bits; empty for qat and ptq, whose delta is measured.
+  std::map<int, double> predicted_delta;
+  double delta_std = 0;
   int epochs = 0;
   double seconds = 0;
 
   bool is_baseline() const { return layer < 0; }
-  std::string key() const;  // identity of the run: layer, probe and base
+  std::string key() const;  // identity of the run: layer, probe, base, method, repeat
 };
 
 nlohmann::json sweep_row_to_json(const SweepRow& r);
 SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where);
 
-// DIR/results.jsonl, or the file itself when `path` ends in .jsonl.
+// DIR/results.jsonl, or the file itself when `path` ends in .jsonl or .csv.
 std::string results_path(const std::string& dir_or_file);
 // Every complete row, first occurrence of each key, in file order. A line that does
-// not parse (a run killed while writing) is skipped with a warning on stderr.
+// not parse (a run killed while writing) is skipped with a warning on stderr. A .csv
+// (what `sensitivity merge` writes) is read by its header; a bad cell is an error.
 std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file);
 void append_sweep_result(const std::string& dir, const SweepRow& row);
 
-// results.csv: layer,name,role,params,macs,probe,base,esa_score,e_q_deg,e_t_m,epochs,seconds
+// results.csv: layer,name,role,params,macs,probe,base,method,repeat,esa_score,e_q_deg,
+// e_t_m,val_loss,predicted_delta,delta_std,epochs,seconds (predicted_delta: "1=...;2=...").
 void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows);
 
 }  // namespace sq

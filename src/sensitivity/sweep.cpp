@@ -1,5 +1,6 @@
 #include "sensitivity/sweep.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -12,12 +13,28 @@
 #include "train/checkpoint.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/progress.h"
 
 namespace fs = std::filesystem;
 
 namespace sq {
 
+std::vector<int> representative_layers(const LayerTable& table) {
+  const auto& all = table.layers();
+  const int blocks = all.back().block - 1;  // inverted residuals 1..blocks
+  std::vector<int> out{all.front().index};
+  for (const auto& l : all)
+    if (l.block == 1) out.push_back(l.index);
+  for (const int b : {3, (blocks + 1) / 2, blocks})
+    for (const auto& l : all)
+      if (l.block == std::min(b, blocks) && std::find(out.begin(), out.end(), l.index) == out.end()) out.push_back(l.index);
+  out.push_back(all.back().index);
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
 std::vector<int> parse_layer_list(const std::string& text, int num_layers) {
+  if (text == "roles") return representative_layers(LayerTable::build(ModelConfig{}));
   std::vector<int> out;
   std::set<int> seen;
   std::stringstream ss(text);
@@ -31,7 +48,7 @@ std::vector<int> parse_layer_list(const std::string& text, int num_layers) {
       pos = 0;
     }
     SQ_CHECK(pos == s.size() && v >= 0 && v < num_layers,
-             "--layers '" << text << "': '" << s << "' is not a layer index (0.." << num_layers - 1 << ")");
+             "--layers '" << text << "': '" << s << "' is not a layer index (0.." << num_layers - 1 << ") or 'roles'");
     return v;
   };
   while (std::getline(ss, part, ',')) {
@@ -75,9 +92,17 @@ struct PlannedRun {
   std::string dir_name;
 };
 
-PlannedRun plan_baseline(const SweepConfig& c, const BitWidthConfig& base) {
-  PlannedRun p{SweepRow{}, base, "baseline"};
+const char* method_name(const SweepConfig& c) { return sweep_method_name(c.method); }
+
+// Run directories of the paper's method keep their names; the others get a suffix.
+std::string dir_suffix(const SweepConfig& c) { return c.method == SweepMethod::Qat ? "" : std::string("_") + method_name(c); }
+
+PlannedRun plan_baseline(const SweepConfig& c, const BitWidthConfig& base, int repeat) {
+  PlannedRun p{SweepRow{}, base, repeat == 0 ? "baseline" : "baseline_repeat" + std::to_string(repeat)};
+  p.dir_name += dir_suffix(c);
   p.row.base = c.base;
+  p.row.method = method_name(c);
+  p.row.repeat = repeat;
   return p;
 }
 
@@ -90,11 +115,12 @@ PlannedRun plan_layer(const SweepConfig& c, const BitWidthConfig& base, const La
   p.row.macs = l.macs;
   p.row.probe = c.probe.str();
   p.row.base = c.base;
+  p.row.method = method_name(c);
   LayerBits b = base.layer(l.index);
   (c.probe.kind == Probe::Kind::Weight ? b.weight_bits : b.act_bits) = c.probe.bits;
   p.bits.set_layer(l.index, b);
   p.dir_name = "layer" + std::to_string(l.index) + "_" + (c.probe.kind == Probe::Kind::Weight ? "w" : "a") +
-               std::to_string(c.probe.bits);
+               std::to_string(c.probe.bits) + dir_suffix(c);
   return p;
 }
 
@@ -113,6 +139,8 @@ SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRu
   t.force = true;  // a run killed half-way starts over
   t.resume = false;
   t.stop_after = 0;
+  t.split_seed = c.train.split_seed ? c.train.split_seed : c.train.seed;  // one split for all runs
+  t.seed = c.train.seed + p.row.repeat;
   const TrainResult res = train(t);
   if (!c.keep_checkpoints)
     for (const char* f : {"last.pt", "best.pt"}) fs::remove(join_path(t.out, f));
@@ -126,11 +154,29 @@ SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRu
   return r;
 }
 
+EstimatorConfig estimator_config(const SweepConfig& c, const ModelConfig& model) {
+  EstimatorConfig e;
+  e.data = c.train.data;
+  e.init = c.init;
+  e.model = model;
+  e.split_seed = c.train.split_seed ? c.train.split_seed : c.train.seed;
+  e.batch = c.train.batch;
+  e.ptq_images = c.ptq_images;
+  e.calib_steps = c.train.calib_steps;
+  e.hessian_samples = c.hessian_samples;
+  e.workers = c.train.workers;
+  e.device = c.train.device;
+  return e;
+}
+
 }  // namespace
 
 SweepSummary run_sweep(const SweepConfig& c) {
   SQ_CHECK(!c.out.empty(), "sensitivity run: --out is required");
   SQ_CHECK(!c.init.empty(), "sensitivity run: --init CKPT (the Float32 model every run starts from) is required");
+  SQ_CHECK(c.baseline_repeats >= 1, "--baseline-repeats " << c.baseline_repeats << ": at least 1");
+  SQ_CHECK(c.method != SweepMethod::Hessian || c.probe.kind == Probe::Kind::Weight,
+           "--method hessian measures weights only; --probe " << c.probe.str() << " needs qat or ptq");
   const CheckpointMeta init = read_checkpoint_meta(c.init);
   ModelConfig model = init.model;
   if (c.train.model.image_h > 0 && c.train.model.image_w > 0) {
@@ -141,37 +187,67 @@ SweepSummary run_sweep(const SweepConfig& c) {
   const BitWidthConfig base = BitWidthConfig::load(c.base, table);
   SQ_CHECK(!base.is_float(), "--base '" << c.base << "': the base of a sweep must be quantized (e.g. int8)");
   fs::create_directories(c.out);
+  set_threads(c.train.threads);
 
   std::vector<int> layers = c.layers;
   if (layers.empty())
     for (const auto& l : table.layers()) layers.push_back(l.index);
   std::vector<PlannedRun> plan;
-  if (c.shard_index == 0) plan.push_back(plan_baseline(c, base));
-  for (int i : shard_layers(layers, c.shard_index, c.shard_count)) plan.push_back(plan_layer(c, base, table.at(i)));
+  // The Hessian pass measures every layer at once: shard 0 does it all.
+  const bool hessian = c.method == SweepMethod::Hessian;
+  if (c.shard_index == 0)
+    for (int r = 0; r < (hessian ? 1 : c.baseline_repeats); ++r) plan.push_back(plan_baseline(c, base, r));
+  for (int i : hessian ? (c.shard_index == 0 ? layers : std::vector<int>{}) : shard_layers(layers, c.shard_index, c.shard_count))
+    plan.push_back(plan_layer(c, base, table.at(i)));
 
   SweepSummary s;
   std::set<std::string> done;
   for (const auto& r : read_sweep_results(c.out)) done.insert(r.key());
   int todo = 0;
   for (const auto& p : plan) todo += done.count(p.row.key()) ? 0 : 1;
-  std::fprintf(stderr, "sensitivity: shard %d/%d, %zu runs, %d to do, %zu already in %s\n", c.shard_index,
-               c.shard_count, plan.size(), todo, plan.size() - todo, results_path(c.out).c_str());
+  std::fprintf(stderr, "sensitivity (%s): shard %d/%d, %zu runs, %d to do, %zu already in %s\n", method_name(c),
+               c.shard_index, c.shard_count, plan.size(), todo, plan.size() - todo, results_path(c.out).c_str());
   const auto t0 = std::chrono::steady_clock::now();
-  for (const auto& p : plan) {
-    if (done.count(p.row.key())) {
-      ++s.skipped;
-      continue;
-    }
-    std::fprintf(stderr, "sensitivity: run %d of %d: %s %s\n", s.ran + 1, todo,
-                 p.row.is_baseline() ? "baseline" : ("layer " + std::to_string(p.row.layer) + " (" + p.row.name + ")").c_str(),
-                 p.row.is_baseline() ? c.base.c_str() : p.row.probe.c_str());
-    const SweepRow r = run_one(c, model, p);
+  auto record = [&](const SweepRow& r) {
     append_sweep_result(c.out, r);
     ++s.ran;
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::fprintf(stderr, "sensitivity: run %d of %d done: ESA %.4f (%.0f s); ETA %.0f s\n", s.ran, todo, r.esa_score,
-                 r.seconds, elapsed / s.ran * (todo - s.ran));
+  };
+  if (hessian && todo > 0) {
+    std::vector<int> missing;
+    for (const auto& p : plan)
+      if (!p.row.is_baseline() && !done.count(p.row.key())) missing.push_back(p.row.layer);
+    SweepRow baseline = plan.front().row;
+    const auto rows = hessian_rows(estimator_config(c, model), missing, c.probe.bits, c.base, &baseline);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    baseline.seconds = seconds;
+    if (!done.count(baseline.key())) record(baseline);
+    for (SweepRow r : rows) {
+      r.seconds = seconds / rows.size();
+      record(r);
+    }
+    std::fprintf(stderr, "sensitivity (hessian): %zu layers, %d Hutchinson samples, %.0f s\n", rows.size(),
+                 c.hessian_samples, seconds);
+  } else if (todo > 0) {
+    std::unique_ptr<PtqProbe> ptq;
+    if (c.method == SweepMethod::Ptq) ptq = std::make_unique<PtqProbe>(estimator_config(c, model), base);
+    for (const auto& p : plan) {
+      if (done.count(p.row.key())) {
+        ++s.skipped;
+        continue;
+      }
+      std::fprintf(stderr, "sensitivity (%s): run %d of %d: %s %s\n", method_name(c), s.ran + 1, todo,
+                   p.row.is_baseline() ? p.dir_name.c_str() : ("layer " + std::to_string(p.row.layer) + " (" + p.row.name + ")").c_str(),
+                   p.row.is_baseline() ? c.base.c_str() : p.row.probe.c_str());
+      const auto r0 = std::chrono::steady_clock::now();
+      SweepRow r = ptq ? ptq->measure(p.row, p.bits) : run_one(c, model, p);
+      r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
+      record(r);
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::fprintf(stderr, "sensitivity (%s): run %d of %d done: ESA %.4f (%.0f s); ETA %.0f s\n", method_name(c), s.ran,
+                   todo, r.esa_score, r.seconds, elapsed / s.ran * (todo - s.ran));
+    }
   }
+  s.skipped = static_cast<int>(plan.size()) - todo;
   s.rows = read_sweep_results(c.out);
   return s;
 }

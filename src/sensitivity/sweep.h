@@ -1,14 +1,19 @@
-// The layer sensitivity sweep (SPEC section 7, the paper's Figure 3): for each selected
-// layer, the base config with that layer probed (weights binarized by default), QAT
-// fine-tuned from a Float32 checkpoint and evaluated on the validation split; plus one
-// baseline run of the base config. Every finished run is one line of
-// DIR/results.jsonl and is skipped on restart; shards split the layers between
-// processes (a SLURM job array) that share DIR.
+// The layer sensitivity sweep (the paper's Figure 3): for each selected layer, the base
+// config with that layer probed (weights binarized by default) and measured by a method:
+//   qat      QAT fine-tuned from --init and evaluated on the validation split (the paper's);
+//   ptq      the int8 model probed, batch norm re-estimated, evaluated (sensitivity/methods.h);
+//   hessian  HAWQ-V2's trace x quantization error (sensitivity/methods.h).
+// Plus baseline runs of the base config: `baseline_repeats` of them, each with its own
+// seed (qat: training order and augmentation, on the same split; ptq: the re-estimation
+// subset), whose spread is the method's noise. Every finished run is one line of
+// DIR/results.jsonl, skipped on restart; shards split the layers between processes (a
+// SLURM job array) that share DIR; methods share DIR too (rows carry the method).
 #pragma once
 
 #include <string>
 #include <vector>
 
+#include "sensitivity/methods.h"
 #include "sensitivity/results.h"
 #include "train/trainer.h"
 
@@ -17,6 +22,10 @@ namespace sq {
 struct SweepConfig {
   std::string out;           // DIR
   std::string init;          // Float32 (or quantized) checkpoint every run starts from
+  SweepMethod method = SweepMethod::Qat;
+  int baseline_repeats = 2;  // baselines with seeds seed, seed + 1, ... (the spread); hessian: 1
+  int ptq_images = 256;      // ptq: batch-norm re-estimation images
+  int hessian_samples = 32;  // hessian: Hutchinson samples
   Probe probe;               // weight:1 by default
   std::string base = "int8"; // base bit-width preset or JSON
   std::vector<int> layers;   // empty = all
@@ -27,8 +36,13 @@ struct SweepConfig {
   TrainConfig train;
 };
 
-// "0-51", "0,3,7-9"; errors name the value and the allowed range.
+// "0-51", "0,3,7-9", or "roles" (representative_layers); errors name the value and the
+// allowed range.
 std::vector<int> parse_layer_list(const std::string& text, int num_layers);
+// A quick selection that covers every role: the first and last convs, block 1's
+// depthwise and projection (the paper's most sensitive after the first), and an expand,
+// a depthwise and a projection early, midway and late (blocks 3, 9, 16 at 17 blocks).
+std::vector<int> representative_layers(const LayerTable& table);
 // Every n-th layer from i ("--shard i/n"); parse_shard reads "i/n".
 std::vector<int> shard_layers(const std::vector<int>& layers, int index, int count);
 void parse_shard(const std::string& text, int* index, int* count);

@@ -1,6 +1,7 @@
 #include "study/report.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +12,7 @@
 #include "export/engine_agreement.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
+#include "sensitivity/ranking.h"
 #include "study/study.h"
 #include "util/fs.h"
 
@@ -106,6 +108,98 @@ void figures(std::ostringstream& out, const std::string& dir) {
   out << "\nPer-layer results: `sensitivity/results.csv`, `sensitivity/report.md`.\n\n";
 }
 
+double sample_std(const std::vector<double>& v) {
+  if (v.size() < 2) return 0.0;
+  double m = 0, s = 0;
+  for (double x : v) m += x / v.size();
+  for (double x : v) s += (x - m) * (x - m);
+  return std::sqrt(s / (v.size() - 1));
+}
+
+void methods(std::ostringstream& out, const std::string& dir) {
+  const std::string sdir = join_path(dir, "sensitivity");
+  if (!file_exists(results_path(sdir))) return;
+  const auto rows = read_sweep_results(sdir);
+  const auto rankings = rank_methods(rows);
+  out << "### Sensitivity methods\n\n"
+         "qat: the paper's (probe, QAT fine-tuning, ESA); ptq: probe the int8 model, re-estimate batch norm, ESA "
+         "(no training); hessian: HAWQ-V2's trace x quantization error (predicted loss increase). The five most "
+         "sensitive layers of each, with the baseline's seed spread:\n\n"
+      << "| method | layers | baseline spread | top 5 (layer: delta) |\n|---|---|---|---|\n";
+  for (const auto& m : rankings) {
+    out << "| " << m.method << " | " << m.layers.size() << " | "
+        << (m.baselines.size() >= 2 ? fmt("%.4f", m.spread) : std::string("-")) << " | ";
+    for (size_t k = 0; k < m.layers.size() && k < 5; ++k)
+      out << (k ? ", " : "") << m.layers[k].row->layer << " (" << m.layers[k].row->role << "): "
+          << fmt("%+.3g", m.layers[k].delta);
+    out << " |\n";
+  }
+  const auto agree = method_agreements(rankings);
+  out << "\nRank agreement (Spearman rho over the layers both measured):";
+  if (agree.empty()) out << " none measured by two methods.";
+  for (const auto& a : agree)
+    out << " " << a.a << " vs " << a.b << " " << fmt("%.2f", a.rho) << " on " << a.layers << " layers;";
+  out << "\n\n";
+}
+
+void allocation(std::ostringstream& out, const std::string& dir) {
+  out << "## Allocation against the paper map\n\n";
+  const std::string path = join_path(dir, "allocation.json"), eval_path = join_path(dir, "eval.json");
+  if (!file_exists(path) || !file_exists(eval_path)) {
+    out << "(the allocate and eval stages have not run yet)\n\n";
+    return;
+  }
+  const nlohmann::json a = read_json_file(path), eval = read_json_file(eval_path);
+  auto esa = [&](const char* key, const std::string& name) {
+    for (const auto& r : eval.at(key))
+      if (r.at("name") == name) return r.at("esa_score").get<double>();
+    return -1.0;
+  };
+  const std::vector<double> paper{esa("rows", "paper mixed QAT"), esa("seed_rows", "paper mixed QAT, seed 2")},
+      alloc{esa("rows", "allocated mixed QAT"), esa("seed_rows", "allocated mixed QAT, seed 2")};
+  const MapComparison m = compare_maps(paper, alloc);
+  out << "Sensitivities of method `" << a.at("method").get<std::string>() << "`; the same Float32 model, two seeds "
+      << "each (the second seed changes the training order, not the split).\n\n"
+      << "| map | weight kbits | predicted loss | ESA seed 1 | ESA seed 2 | mean |\n|---|---|---|---|---|---|\n"
+      << "| paper | " << fmt("%.1f", a.at("paper_weight_kbits").get<double>()) << " | "
+      << fmt("%.4g", a.at("paper_predicted_loss").get<double>()) << " | " << fmt("%.4f", paper[0]) << " | "
+      << fmt("%.4f", paper[1]) << " | " << fmt("%.4f", m.paper_mean) << " |\n"
+      << "| allocated | " << fmt("%.1f", a.at("weight_kbits").get<double>()) << " | "
+      << fmt("%.4g", a.at("predicted_loss").get<double>()) << " +- " << fmt("%.2g", a.at("predicted_sigma").get<double>())
+      << " | " << fmt("%.4f", alloc[0]) << " | " << fmt("%.4f", alloc[1]) << " | " << fmt("%.4f", m.allocated_mean)
+      << " |\n\n";
+  if (a.at("kept_paper_map").get<bool>()) {
+    out << "**Tied by construction**: the best allocation's predicted gain over the paper map ("
+        << fmt("%.4g", a.at("paper_predicted_loss").get<double>() - a.at("best_predicted_loss").get<double>())
+        << ") is inside its uncertainty (" << fmt("%.4g", a.at("difference_sigma").get<double>())
+        << "), so the allocator kept the paper map; the two rows differ only by training noise.\n\n";
+  } else {
+    out << "**The allocation " << m.verdict << "**: mean ESA " << fmt("%.4f", m.allocated_mean) << " against "
+        << fmt("%.4f", m.paper_mean) << ", a difference of " << fmt("%+.4f", m.difference) << " ("
+        << fmt("%+.1f%%", 100 * m.difference / m.paper_mean) << " of the paper's ESA; positive = better) against a "
+        << "seed spread of " << fmt("%.4f", m.sigma) << " (sigma of the difference of the means); "
+        << (m.verdict == "tied" ? "the difference is inside the spread." : "the difference exceeds the spread.")
+        << " Two seeds each make this weak evidence either way.\n\n";
+  }
+  out << "Quantizer health on the validation split (`spacequant inspect`):\n\n";
+  const nlohmann::json diagnostics = eval.value("diagnostics", nlohmann::json::object());  // items() needs it alive
+  for (const auto& item : diagnostics.items()) {
+    const auto& d = item.value();
+    const auto& w = d.at("warnings");
+    int dead = 0, clipping = 0;
+    for (const auto& q : d.at("quantizers")) {
+      dead += q.at("dead").get<bool>();
+      clipping += q.at("heavy_clipping").get<bool>();
+    }
+    out << "- `" << item.key() << "`: " << d.at("quantizers").size() << " quantizers, " << dead << " dead, " << clipping
+        << " clipping heavily; " << d.at("distinct_outputs").get<int>() << " distinct backbone outputs on "
+        << d.at("images").get<int>() << " images"
+        << (d.at("constant_output").get<bool>() ? " -- **COLLAPSED: the output is constant**" : "")
+        << (w.empty() ? "" : "; first warning: " + w.at(0).get<std::string>()) << "\n";
+  }
+  out << "\n";
+}
+
 void bit_map(std::ostringstream& out, const std::string& dir, const nlohmann::json& config) {
   out << "## Bit-width map\n\n";
   const std::string path = join_path(dir, "allocated.json");
@@ -145,6 +239,17 @@ void folding(std::ostringstream& out, const std::string& dir) {
 
 }  // namespace
 
+MapComparison compare_maps(const std::vector<double>& paper, const std::vector<double>& allocated) {
+  MapComparison m;
+  for (double x : paper) m.paper_mean += x / paper.size();
+  for (double x : allocated) m.allocated_mean += x / allocated.size();
+  m.difference = m.paper_mean - m.allocated_mean;
+  const double sp = sample_std(paper), sa = sample_std(allocated);
+  m.sigma = std::sqrt(sp * sp / paper.size() + sa * sa / allocated.size());
+  m.verdict = std::abs(m.difference) <= m.sigma ? "tied" : m.difference > 0 ? "won" : "lost";
+  return m;
+}
+
 std::string study_report(const std::string& dir, const nlohmann::json& state) {
   std::ostringstream out;
   const nlohmann::json& config = state.at("config");
@@ -157,6 +262,8 @@ std::string study_report(const std::string& dir, const nlohmann::json& state) {
       << ". Machine: " << machine() << ".\n\n";
   table_one(out, dir);
   figures(out, dir);
+  methods(out, dir);
+  allocation(out, dir);
   bit_map(out, dir, config);
   folding(out, dir);
   out << "## Stage times\n\n| stage | seconds |\n|---|---|\n";

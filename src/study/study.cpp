@@ -13,11 +13,13 @@
 #include "export/integer_backbone.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
+#include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
 #include "sensitivity/plot.h"
 #include "sensitivity/sweep.h"
 #include "study/report.h"
 #include "train/checkpoint.h"
+#include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/error.h"
 #include "util/fs.h"
@@ -55,6 +57,9 @@ nlohmann::json study_config_to_json(const StudyConfig& c) {
           {"qat_lr", c.qat_lr},
           {"sweep_epochs", c.sweep_epochs},
           {"sweep_layers", c.sweep_layers},
+          {"ptq_images", c.ptq_images},
+          {"hessian_samples", c.hessian_samples},
+          {"allocation_method", c.allocation_method},
           {"candidates", c.candidates},
           {"target_fps", c.target_fps},
           {"clock_mhz", c.clock_mhz},
@@ -75,6 +80,9 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
     c.qat_lr = j.at("qat_lr");
     c.sweep_epochs = j.at("sweep_epochs");
     c.sweep_layers = j.at("sweep_layers");
+    c.ptq_images = j.value("ptq_images", c.ptq_images);
+    c.hessian_samples = j.value("hessian_samples", c.hessian_samples);
+    c.allocation_method = j.value("allocation_method", c.allocation_method);
     c.candidates = j.at("candidates").get<std::vector<int>>();
     c.target_fps = j.at("target_fps");
     c.clock_mhz = j.at("clock_mhz");
@@ -87,8 +95,9 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
 }
 
 const std::vector<std::string>& study_stages() {
-  static const std::vector<std::string> stages{"float", "int8",  "sensitivity", "allocate", "paper",
-                                               "allocated", "eval", "export", "csim"};
+  static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
+                                               "paper",       "allocated", "paper_seed2",     "allocated_seed2",
+                                               "eval",        "export",    "csim"};
   return stages;
 }
 
@@ -115,8 +124,13 @@ TrainConfig train_config(const StudyConfig& c, const StudyPaths& p, const std::s
     t.epochs = c.float_epochs;
     t.lr = c.float_lr;
   } else {
+    // "<map>_seed2": the same map trained with the next seed on the same split.
+    const bool second = run.size() > 6 && run.compare(run.size() - 6, 6, "_seed2") == 0;
+    const std::string map = second ? run.substr(0, run.size() - 6) : run;
     t.init = p.best("float");
-    t.bits = run == "allocated" ? p.at("allocated.json") : run;
+    t.bits = map == "allocated" ? p.at("allocated.json") : map;
+    t.seed = c.seed + (second ? 1 : 0);
+    t.split_seed = c.seed;
     t.epochs = c.qat_epochs;
     t.lr = c.qat_lr;
     t.milestones = {0.7};
@@ -136,34 +150,67 @@ void train_stage(const StudyConfig& c, const StudyPaths& p, const std::string& r
 void sensitivity_stage(const StudyConfig& c, const StudyPaths& p) {
   SweepConfig s;
   s.out = p.at("sensitivity");
-  s.init = p.best("float");
   s.base = "int8";
-  s.layers = c.sweep_layers.empty() ? std::vector<int>{} : parse_layer_list(c.sweep_layers, 52);
   s.train = train_config(c, p, "int8");
   s.train.epochs = c.sweep_epochs;
   s.train.milestones = {};
   s.train.resume = false;
   s.train.force = false;
+  s.ptq_images = c.ptq_images;
+  s.hessian_samples = c.hessian_samples;
+  // The paper's sweep on the chosen layers, then the cheap methods on every layer: the
+  // QAT runs start from the Float32 model, the post-training probe from the int8 one.
+  s.method = SweepMethod::Qat;
+  s.init = p.best("float");
+  s.layers = c.sweep_layers.empty() ? std::vector<int>{} : parse_layer_list(c.sweep_layers, 52);
+  int ran = run_sweep(s).ran;
+  s.layers = {};
+  s.method = SweepMethod::Ptq;
+  s.init = p.best("int8");
+  ran += run_sweep(s).ran;
+  s.method = SweepMethod::Hessian;
+  s.init = p.best("float");
   const SweepSummary r = run_sweep(s);
+  ran += r.ran;
   write_sweep_csv(join_path(s.out, "results.csv"), r.rows);
   plot_sweep(s.out, r.rows);
   write_sweep_report(join_path(s.out, "report.md"), r.rows);
-  std::printf("study sensitivity: %d runs now, %d recorded before\n", r.ran, r.skipped);
+  std::printf("study sensitivity: %d runs now, %zu rows\n", ran, r.rows.size());
 }
 
-// Weight bits from the sweep within the paper config's weight memory; layers the sweep
-// did not measure keep the paper's bits.
+// Weight bits from the allocation method's sensitivities within the paper config's
+// weight memory; layers it did not measure keep the paper's bits; the paper map stays
+// unless the predicted gain is outside the uncertainty.
 void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
   ModelConfig mc = c.model;
   const LayerTable table = LayerTable::build(mc);
   const BitWidthConfig paper = BitWidthConfig::preset("paper", table);
-  const auto costs = layer_costs(read_sweep_results(p.at("sensitivity")), table);
+  const SweepMethod method = parse_sweep_method(c.allocation_method);
+  double noise = 0;
+  const auto costs = layer_costs(read_sweep_results(p.at("sensitivity")), table, method, &noise);
   std::vector<int> fixed(costs.size(), 0);
   for (int i : unmeasured_layers(costs)) fixed[i] = paper.layer(i).weight_bits;
-  const Allocation a = allocate_budget(costs, table, weight_kbits(paper, table), c.candidates, paper.shared_act_bits(), fixed);
+  const Allocation best =
+      allocate_budget(costs, table, weight_kbits(paper, table), c.candidates, paper.shared_act_bits(), fixed);
+  const Allocation a = keep_reference_unless_better(best, costs, table, paper);
   write_json_atomic(p.at("allocated.json"), a.config.to_json());
-  std::printf("study allocate: %.1f kbits of weights (paper %.1f), predicted ESA loss %.4f\n", a.weight_kbits,
-              weight_kbits(paper, table), a.predicted_loss);
+  write_json_atomic(p.at("allocated_bit_width.json"), config_to_fpga_spacepose(a.config, table));
+  write_json_atomic(p.at("allocation.json"), {{"method", c.allocation_method},
+                                              {"baseline_spread", noise},
+                                              {"weight_kbits", a.weight_kbits},
+                                              {"paper_weight_kbits", weight_kbits(paper, table)},
+                                              {"predicted_loss", a.predicted_loss},
+                                              {"predicted_sigma", a.predicted_sigma},
+                                              {"best_predicted_loss", best.predicted_loss},
+                                              {"paper_predicted_loss", a.reference_loss},
+                                              {"difference_sigma", a.difference_sigma},
+                                              {"kept_paper_map", a.kept_reference},
+                                              {"unmeasured_layers", unmeasured_layers(costs)}});
+  std::printf("study allocate (%s): %.1f kbits of weights (paper %.1f), predicted loss %.4g +- %.4g against the "
+              "paper map's %.4g%s\n",
+              c.allocation_method.c_str(), a.weight_kbits, weight_kbits(paper, table), a.predicted_loss,
+              a.predicted_sigma, a.reference_loss,
+              a.kept_reference ? ": the gain is inside the uncertainty, the paper map is kept" : "");
 }
 
 nlohmann::json metrics_row(const std::string& name, const std::string& checkpoint, const std::string& engine,
@@ -209,7 +256,21 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   lo.workers = c.workers;
   DataLoader loader(samples_for_split(ds, p.best("allocated"), "val"), ds.camera, lo);
   const nlohmann::json agreement = agreement_to_json(measure_agreement(*loaded.model, loader));
-  write_json_atomic(p.at("eval.json"), {{"split", "val"}, {"rows", rows}, {"agreement", agreement}});
+  // The second seed of each map, and every quantized model's quantizer health.
+  nlohmann::json seed_rows = nlohmann::json::array(), diagnostics = nlohmann::json::object();
+  for (const auto& [name, run] : std::vector<std::pair<std::string, std::string>>{
+           {"paper mixed QAT, seed 2", "paper_seed2"}, {"allocated mixed QAT, seed 2", "allocated_seed2"}})
+    seed_rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
+  for (const char* run : {"int8", "paper", "allocated", "paper_seed2", "allocated_seed2"}) {
+    LoadedCheckpoint m = load_checkpoint(p.best(run));
+    DataLoader val(samples_for_split(ds, p.best(run), "val"), ds.camera, lo);
+    diagnostics[run] = quant_report_to_json(inspect_quantization(m.model, val, 0, torch::kCPU));
+  }
+  write_json_atomic(p.at("eval.json"), {{"split", "val"},
+                                        {"rows", rows},
+                                        {"seed_rows", seed_rows},
+                                        {"diagnostics", diagnostics},
+                                        {"agreement", agreement}});
   std::printf("study eval: %s\n", describe_comparison(agreement.at("integer_vs_exact"), "the integer graph").c_str());
 }
 
@@ -265,7 +326,9 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
 }
 
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
-  if (stage == "float" || stage == "int8" || stage == "paper" || stage == "allocated") return train_stage(c, p, stage);
+  if (stage == "float" || stage == "int8" || stage == "paper" || stage == "allocated" || stage == "paper_seed2" ||
+      stage == "allocated_seed2")
+    return train_stage(c, p, stage);
   if (stage == "sensitivity") return sensitivity_stage(c, p);
   if (stage == "allocate") return allocate_stage(c, p);
   if (stage == "eval") return eval_stage(c, p);
@@ -296,8 +359,9 @@ StudyResult run_study(const StudyConfig& requested) {
     SQ_CHECK(!requested.data.empty(), "study: --data is required");
     prepare_output_dir(c.out, c.force, "study directory");
     // --force starts over: no stage may pick up a previous study's runs.
-    for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "export", "allocated.json", "eval.json",
-                            "csim.json", "report.md"})
+    for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2", "export",
+                            "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json",
+                            "report.md"})
       fs::remove_all(p.at(old));
     state = {{"format", "spacequant.study/1"}, {"config", study_config_to_json(c)}, {"stages", nlohmann::json::object()}};
     write_json_atomic(state_path, state);

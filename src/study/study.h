@@ -2,13 +2,19 @@
 // each stage's outputs in its own subdirectory of DIR:
 //   float        Float32 training                                  DIR/float/
 //   int8         Int8 QAT from float/best.pt                       DIR/int8/
-//   sensitivity  one layer binarized at a time, the rest int8      DIR/sensitivity/
-//   allocate     weight bits per layer from the sweep, within the
-//                paper config's weight memory                      DIR/allocated.json
+//   sensitivity  one layer binarized at a time, the rest int8, by
+//                three methods: qat (the paper's, on sweep_layers),
+//                ptq and hessian (every layer), baselines twice    DIR/sensitivity/
+//   allocate     weight bits per layer from allocation_method's
+//                sensitivities within the paper config's weight
+//                memory; the paper map kept unless the predicted
+//                gain exceeds its uncertainty                      DIR/allocated.json, allocation.json
 //   paper        QAT with the paper's bit widths                   DIR/paper/
 //   allocated    QAT with the allocated bit widths                 DIR/allocated/
-//   eval         every model on the validation split, and the
-//                allocated one through the integer engine          DIR/eval.json
+//   paper_seed2, allocated_seed2: the same with the next seed      DIR/paper_seed2/, allocated_seed2/
+//   eval         every model on the validation split, the allocated
+//                one through the integer engine too, and every
+//                quantized model's quantizer health                DIR/eval.json
 //   export       QONNX, integer graph, HLS C++ folded for the fps  DIR/export/
 //   csim         the HLS C++ on every validation image, its poses  DIR/csim.json
 // then DIR/report.md (report.h) from what the stages wrote. DIR/study.json records the
@@ -35,7 +41,10 @@ struct StudyConfig {
   int qat_epochs = 3;
   double qat_lr = 0.001;
   int sweep_epochs = 1;
-  std::string sweep_layers = "0,6,12,18,24,30,36,42,48,51";  // "" = all 52
+  std::string sweep_layers = "roles";  // the qat sweep's layers ("" = all 52; "roles": every role)
+  int ptq_images = 256;               // ptq: batch-norm re-estimation images
+  int hessian_samples = 64;           // hessian: Hutchinson samples
+  std::string allocation_method = "hessian";  // whose sensitivities the allocation uses
   std::vector<int> candidates{3, 4, 6, 8};  // allocation's weight bit widths
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
@@ -44,9 +53,9 @@ struct StudyConfig {
   std::string device = "cpu";
   bool resume = false, force = false;
 
-  // "quick": 96x96, 8 + 3 epochs, 10 sweep layers of 1 epoch (about 26 minutes on 2
-  // cores for 2,000 images); "full": the paper's protocol (240x240, 20-epoch QAT, all
-  // 52 layers). Errors name the value and what is allowed.
+  // "quick": 96x96, 8 + 3 epochs, a qat sweep of 13 layers (every role) of 1 epoch
+  // (about 30 minutes on 2 cores for 2,000 images); "full": the paper's protocol
+  // (240x240, 20-epoch QAT, all 52 layers). Errors name the value and what is allowed.
   static StudyConfig for_scale(const std::string& scale);
 };
 nlohmann::json study_config_to_json(const StudyConfig& c);

@@ -14,6 +14,7 @@
 #include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
 #include "train/loss.h"
+#include "train/quant_diagnostics.h"
 #include "util/error.h"
 #include "util/fs.h"
 #include "util/progress.h"
@@ -29,6 +30,7 @@ nlohmann::json train_config_to_json(const TrainConfig& c) {
           {"init", c.init},
           {"bits", c.bits},
           {"calib_steps", c.calib_steps},
+          {"calibration", c.calibration},
           {"model", model_config_to_json(c.model)},
           {"epochs", c.epochs},
           {"batch", c.batch},
@@ -40,6 +42,7 @@ nlohmann::json train_config_to_json(const TrainConfig& c) {
           {"beta", c.beta},
           {"ori_smooth", c.ori_smooth},
           {"seed", c.seed},
+          {"split_seed", c.split_seed},
           {"augment", c.augment}};
 }
 
@@ -50,6 +53,7 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
     c.init = j.value("init", "");
     c.bits = j.value("bits", "float");
     c.calib_steps = j.value("calib_steps", 8);
+    c.calibration = j.value("calibration", "percentile");  // runs written before mse were percentile
     c.model = model_config_from_json(j.at("model"), where + ": model");
     c.epochs = j.at("epochs").get<int>();
     c.batch = j.at("batch").get<int>();
@@ -61,6 +65,7 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
     c.beta = j.at("beta").get<double>();
     c.ori_smooth = j.at("ori_smooth").get<double>();
     c.seed = j.at("seed").get<uint64_t>();
+    c.split_seed = j.value("split_seed", uint64_t{0});
     c.augment = j.at("augment").get<bool>();
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL(where << ": bad training config: " << e.what());
@@ -106,6 +111,7 @@ void check_config(const TrainConfig& c) {
   SQ_CHECK(c.lr > 0, "--lr " << c.lr << ": must be positive");
   SQ_CHECK(c.model.ori_bins >= 2, "--ori-bins " << c.model.ori_bins << ": must be at least 2");
   SQ_CHECK(c.calib_steps >= 0, "--calib-steps " << c.calib_steps << ": must be 0 or more");
+  parse_calibration(c.calibration);  // validates
   SQ_CHECK(!c.data.empty(), "--data is required");
   SQ_CHECK(!c.out.empty(), "--out is required");
   milestone_epochs(c);  // validates
@@ -169,28 +175,19 @@ LoaderOptions loader_options(const ModelConfig& m, int batch, int workers, uint6
   return o;
 }
 
-// Copies parameters and buffers by name (same architecture, possibly another device).
-// Copies `src`'s weights into `dst` by name. Quantizer scales are copied only when both
-// models have the same bit widths (otherwise they are calibrated afresh); returns
-// whether they were. Everything else must be present with the same shape.
-bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path) {
-  torch::NoGradGuard g;
-  const bool same_bits = dst->bits().to_json() == src->bits().to_json();
-  auto copy = [&](torch::OrderedDict<std::string, torch::Tensor> to,
-                  const torch::OrderedDict<std::string, torch::Tensor>& from) {
-    for (auto& t : to) {
-      const bool quantizer = dst->quantized() && is_quantizer_state(t.key());
-      if (quantizer && !same_bits) continue;
-      const auto* s = from.find(t.key());
-      SQ_CHECK(s != nullptr, "--init '" << src_path << "' has no '" << t.key() << "'");
-      SQ_CHECK(s->sizes() == t.value().sizes(), "--init '" << src_path << "': '" << t.key() << "' has shape "
-                                                           << s->sizes() << ", the model wants " << t.value().sizes());
-      t.value().copy_(*s);
-    }
-  };
-  copy(dst->named_parameters(true), src->named_parameters(true));
-  copy(dst->named_buffers(true), src->named_buffers(true));
-  return same_bits;
+// The quantizers' health on two validation batches (train/quant_diagnostics.h): every
+// warning on stderr, the report beside the checkpoints. A collapsed model must be loud.
+void check_quantizers(MobileURSONet& model, DataLoader& val, const torch::Device& device, const std::string& when,
+                      const std::string& out_dir) {
+  if (!model->quantized()) return;
+  const QuantReport rep = inspect_quantization(model, val, 2, device);
+  const auto warnings = rep.warnings();  // a constant output comes first
+  for (size_t i = 0; i < warnings.size(); ++i)
+    std::fprintf(stderr, "%s %s: %s\n", i == 0 && rep.constant_output() ? "WARNING (COLLAPSED MODEL)" : "WARNING",
+                 when.c_str(), warnings[i].c_str());
+  nlohmann::json j = quant_report_to_json(rep);
+  j["when"] = when;
+  write_json_atomic(join_path(out_dir, "quant_report.json"), j);
 }
 
 // SGD with the quantizer scales in their own group without weight decay (as LSQ).
@@ -210,6 +207,27 @@ std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const Tr
 }
 
 }  // namespace
+
+bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which) {
+  torch::NoGradGuard g;
+  const bool same_bits = dst->bits().to_json() == src->bits().to_json();
+  const bool with_quantizers =
+      dst->quantized() && src->quantized() && (which == QuantizerStates::Always || same_bits);
+  auto copy = [&](torch::OrderedDict<std::string, torch::Tensor> to,
+                  const torch::OrderedDict<std::string, torch::Tensor>& from) {
+    for (auto& t : to) {
+      if (is_quantizer_state(t.key()) && !with_quantizers) continue;
+      const auto* s = from.find(t.key());
+      SQ_CHECK(s != nullptr, "--init '" << src_path << "' has no '" << t.key() << "'");
+      SQ_CHECK(s->sizes() == t.value().sizes(), "--init '" << src_path << "': '" << t.key() << "' has shape "
+                                                           << s->sizes() << ", the model wants " << t.value().sizes());
+      t.value().copy_(*s);
+    }
+  };
+  copy(dst->named_parameters(true), src->named_parameters(true));
+  copy(dst->named_buffers(true), src->named_buffers(true));
+  return with_quantizers;
+}
 
 // ---------------------------------------------------------------- evaluation
 
@@ -240,7 +258,8 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
   return acc.result();
 }
 
-int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device) {
+int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device,
+                         Calibration how) {
   torch::NoGradGuard no_grad;
   // Training mode: the scales must fit what the quantizers see while training (batch
   // statistics), not the running statistics, which lag behind in a short float run and
@@ -249,7 +268,7 @@ int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, co
   std::vector<torch::Tensor> saved;
   for (const auto& b : model->buffers(true)) saved.push_back(b.clone());
   model->train();
-  start_calibration(*model);
+  start_calibration(*model, how);
   loader.start_epoch(0);
   Batch b;
   for (int i = 0; i < steps && loader.next(b); ++i) model->forward(b.images.to(device));
@@ -327,7 +346,7 @@ TrainResult train(const TrainConfig& requested) {
     split = split_from_json(read_json_file(split_path), ds, split_path);
   } else {
     prepare_output_dir(c.out, c.force, "run directory");
-    split = make_split(ds, c.seed);
+    split = make_split(ds, c.split_seed ? c.split_seed : c.seed);
     write_json_atomic(config_path, train_config_to_json(c));
     write_json_atomic(split_path, split_to_json(split));
   }
@@ -348,7 +367,7 @@ TrainResult train(const TrainConfig& requested) {
              "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
                         << " ori bins; this run wants width " << c.model.width_mult << " and "
                         << c.model.ori_bins);
-    scales_ready = copy_weights(model, init.model, c.init) || scales_ready;
+    scales_ready = copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits) || scales_ready;
   }
   model->to(device);
 
@@ -376,9 +395,10 @@ TrainResult train(const TrainConfig& requested) {
   DataLoader val_loader(split.val, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
   if (!scales_ready && c.calib_steps > 0) {
     DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
-    const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device);
+    const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device, parse_calibration(c.calibration));
     std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
                  std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
+    check_quantizers(model, val_loader, device, "after calibration", c.out);
   }
 
   const int last_epoch = c.stop_after > 0 ? std::min(c.epochs, c.stop_after) : c.epochs;
@@ -421,6 +441,7 @@ TrainResult train(const TrainConfig& requested) {
     std::snprintf(extra, sizeof extra, "loss %.4f | val ESA %.4f e_q %.2f deg e_t %.3f m", rec.train_loss,
                   rec.val.esa_score, rec.val.e_q_deg, rec.val.e_t_m);
     progress.finish(extra);
+    check_quantizers(model, val_loader, device, "after epoch " + std::to_string(rec.epoch), c.out);
     result.history.push_back(rec);
     const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
     if (is_best) {
@@ -434,7 +455,7 @@ TrainResult train(const TrainConfig& requested) {
     meta.epoch = epoch + 1;
     nlohmann::json history = nlohmann::json::array();
     for (const auto& r : result.history) history.push_back(metrics_record(r));
-    meta.train_state = {{"history", history}, {"best_epoch", result.best_epoch}, {"split_seed", c.seed}};
+    meta.train_state = {{"history", history}, {"best_epoch", result.best_epoch}, {"split_seed", c.split_seed ? c.split_seed : c.seed}};
     write_metrics_csv(join_path(c.out, "metrics.csv"), result.history);
     save_checkpoint(last_path, model, meta, &optimizer);
     if (is_best) copy_file_atomic(last_path, best_path);

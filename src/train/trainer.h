@@ -13,6 +13,7 @@
 #include "data/dataset.h"
 #include "data/loader.h"
 #include "models/ursonet.h"
+#include "quant/act_quantizer.h"
 #include "train/metrics.h"
 #include "train/orientation.h"
 
@@ -24,6 +25,7 @@ struct TrainConfig {
   std::string init;      // optional checkpoint to start from
   std::string bits = "float";  // bit-width preset or JSON path (SPEC section 5); not float = QAT
   int calib_steps = 8;   // QAT: batches that initialize the activation scales
+  std::string calibration = "mse";  // QAT: how (quant/act_quantizer.h): mse or percentile
   ModelConfig model;     // width, ori bins, image size
   int epochs = 12;
   int batch = 8;
@@ -35,6 +37,7 @@ struct TrainConfig {
   double beta = 1.0;                             // orientation loss weight
   double ori_smooth = 3.0;                       // soft-label smoothing s
   uint64_t seed = 1001;                          // split, shuffling, augmentation, init
+  uint64_t split_seed = 0;                       // the split's own seed (0 = seed): repeats on one split
   bool augment = true;
   AugmentOptions augment_options;
   int threads = 0;  // 0 = all cores
@@ -87,10 +90,18 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
                      const torch::Device& device, std::vector<Prediction>* predictions = nullptr,
                      const BackboneFn& backbone = {});
 
-// QAT: sets every activation quantizer's scale from the 99.999th percentile over the
-// first `steps` batches (float forward, batch norm on batch statistics as in training;
-// the running statistics are left as they were). Returns how many.
-int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device);
+// QAT: sets every activation quantizer's scale from the first `steps` batches (float
+// forward, batch norm on batch statistics as in training; the running statistics are
+// left as they were), by `how` (quant/act_quantizer.h). Returns how many.
+int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device,
+                         Calibration how = Calibration::Mse);
+
+// Copies `src`'s weights into `dst` by name (same architecture, any device); everything
+// but quantizer state must be present with the same shape. Quantizer scales are copied
+// when both are quantized and (IfSameBits) the bit widths are equal, or (Always) at any
+// bit widths; returns whether they were. A Float32 dst takes a quantized src's weights.
+enum class QuantizerStates { IfSameBits, Always };
+bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which);
 
 // The reference every trained model must beat: the mean training position and the
 // training orientation with the least mean angular error to all training orientations.

@@ -388,33 +388,57 @@ TEST(FifoSimulation, WholeModelFifos) {
 
 namespace {
 
-TEST(LutBudget, CostsGrowWithBitsAndTheAllocationStaysWithinTheBudget) {
+TEST(FpgaBudget, CostsGrowWithBitsAndTheAllocationFitsLutAndBramOfTheBoard) {
   const sq::LayerTable table = sq::LayerTable::build(sq::ModelConfig{});
-  const std::vector<int> cand = {3, 4, 6, 8};
-  const sq::BudgetCosts luts = sq::lut_costs(table, cand, 4, 250, 187.5, sq::board_by_name("zcu104"));
-  ASSERT_EQ(luts.cost.size(), 52u);
-  int64_t at3 = 0, at8 = 0;
-  for (const auto& per_bits : luts.cost) {
-    EXPECT_LE(per_bits.at(3), per_bits.at(8));
-    at3 += per_bits.at(3);
-    at8 += per_bits.at(8);
+  const std::vector<int> wc = {3, 4, 6, 8}, ac = {4, 6, 8};
+  const sq::Board board = sq::board_by_name("zcu104");
+  const sq::BudgetCosts fpga = sq::fpga_costs(table, wc, ac, 250, 187.5, board);
+  ASSERT_EQ(fpga.units, (std::vector<std::string>{"LUT", "BRAM18"}));
+  int64_t lut3 = 0, lut8 = 0, bram3 = 0, bram8 = 0;
+  for (const auto& l : table.layers()) {
+    const auto c3 = fpga.cost(l.index, 3, 4), c8 = fpga.cost(l.index, 8, 8);
+    EXPECT_LE(c3[0], c8[0]) << l.name;
+    lut3 += c3[0];
+    lut8 += c8[0];
+    bram3 += c3[1];
+    bram8 += c8[1];
   }
-  EXPECT_LT(at3, at8);
-  // Sensitivities: layer 1 hurts most, then 0 and 2; a budget halfway between all-3
-  // and all-8 bits.
+  EXPECT_LT(lut3, lut8);
+  EXPECT_LT(bram3, bram8);
+  // Layer 1 is the most sensitive in weights and layer 4 in activations; the rest mildly.
   std::vector<sq::LayerCost> costs(52);
   for (int i = 0; i < 52; ++i) {
     costs[i].params = table.at(i).params;
     costs[i].delta_at[1] = i == 1 ? 2.0 : i == 0 ? 1.0 : i == 2 ? 0.8 : 0.01;
+    costs[i].act_delta_at[4] = i == 4 ? 1.0 : 0.001;
   }
-  const double budget = 0.5 * static_cast<double>(at3 + at8);
-  const sq::Allocation a = sq::allocate_with_costs(costs, table, luts, budget, cand);
-  double used = 0;
-  for (int i = 0; i < 52; ++i) used += static_cast<double>(luts.cost[i].at(a.weight_bits[i]));
-  EXPECT_DOUBLE_EQ(used, a.budget_used);
-  EXPECT_LE(used, budget);
+  sq::AllocationRequest req;
+  req.weight_candidates = wc;
+  req.act_candidates = ac;
+  const std::vector<double> budget = {0.5 * static_cast<double>(lut3 + lut8), 0.5 * static_cast<double>(bram3 + bram8)};
+  const sq::Allocation a = sq::allocate_with_costs(costs, table, fpga, budget, req);
+  double lut = 0, bram = 0;
+  for (int i = 0; i < 52; ++i) {
+    const auto c = fpga.cost(i, a.weight_bits[i], a.act_bits[i]);
+    lut += c[0];
+    bram += c[1];
+  }
+  ASSERT_EQ(a.budget_used.size(), 2u);
+  EXPECT_DOUBLE_EQ(lut, a.budget_used[0]);
+  EXPECT_DOUBLE_EQ(bram, a.budget_used[1]);
+  EXPECT_LE(lut, budget[0]);
+  EXPECT_LE(bram, budget[1]);
   EXPECT_EQ(a.weight_bits[1], 8);  // the most sensitive layer gets the most bits
-  EXPECT_NE(sq::test::error_of([&] { sq::allocate_with_costs(costs, table, luts, 0.5 * at3, cand); }).find("LUTs"),
+  EXPECT_EQ(a.act_bits[4], 8);     // and the most sensitive activation
+  EXPECT_EQ(a.config.layer(4).act_bits, 8);
+  // A projection's activation is the shared quantizer's.
+  EXPECT_EQ(a.act_bits[2], req.shared_act_bits);
+  EXPECT_NE(sq::test::error_of([&] { sq::allocate_with_costs(costs, table, fpga, {0.5 * lut3, 1e9}, req); }).find("LUT"),
+            std::string::npos);
+  // Activation bits cost nothing in weight memory: candidates there are an error.
+  EXPECT_NE(sq::test::error_of([&] {
+              sq::allocate_with_costs(costs, table, sq::weight_memory_costs(table), {1e9}, req);
+            }).find("price"),
             std::string::npos);
 }
 

@@ -1,5 +1,6 @@
 // Quantizer arithmetic (SPEC section 5): exact grids, Brevitas/libtorch equality,
 // round half to even, clamping, straight-through and LSQ scale gradients.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -8,6 +9,7 @@
 #include "quant/act_quantizer.h"
 #include "quant/fake_quant.h"
 #include "quant/weight_quantizer.h"
+#include "support/test_support.h"
 
 namespace {
 
@@ -164,7 +166,7 @@ TEST(ActQuantizer, CalibrationSetsScaleFromPercentile) {
   sq::ActQuantOptions o;
   o.bits = 4;
   sq::ActQuantizer q(o);
-  q->start_calibration();
+  q->start_calibration(sq::Calibration::Percentile);
   const auto x = torch::arange(0, 100001, torch::kFloat) / 1000;  // 0..100
   auto y = q->forward(x - 50);  // unsigned: ReLU'd while calibrating
   EXPECT_EQ(y.min().item<float>(), 0.0f);
@@ -172,6 +174,41 @@ TEST(ActQuantizer, CalibrationSetsScaleFromPercentile) {
   // 99.999th percentile of max(x - 50, 0): rank 0.99999 * 100000 = 99999 -> 49.999.
   EXPECT_NEAR(q->scale_value(), 49.999 / 15, 1e-5);
   EXPECT_NEAR(sq::percentile(torch::arange(0, 100, torch::kFloat), 99), 98.01, 1e-4);
+}
+
+// The collapse mechanism: at 4 bits a percentile scale spent on the far tail of a
+// heavy-tailed activation (log-normal here) rounds the bulk to 0; the MSE scale is the
+// best of its candidates and keeps most of it.
+TEST(ActQuantizer, MseCalibrationKeepsTheBulkWhereThePercentileRoundsItToZero) {
+  torch::manual_seed(5);
+  const auto x = torch::exp(torch::randn({200000}));
+  auto calibrated = [&](sq::Calibration how) {
+    sq::ActQuantOptions o;
+    o.bits = 4;
+    sq::ActQuantizer q(o);
+    q->start_calibration(how);
+    q->forward(x);
+    EXPECT_TRUE(q->finish_calibration());
+    return q;
+  };
+  auto zeros = [&](sq::ActQuantizer& q) { return (torch::round(x / q->scale_value()) == 0).to(torch::kFloat).mean().item<double>(); };
+  auto pct = calibrated(sq::Calibration::Percentile), mse = calibrated(sq::Calibration::Mse);
+  const double p = sq::percentile(x, 99.999);
+  EXPECT_NEAR(pct->scale_value(), p / 15, 1e-6 * p);
+  EXPECT_GT(zeros(pct), 0.75);
+  EXPECT_LT(zeros(mse), 0.5);
+  // The chosen scale is the least-error candidate p * k / 40 / 15 (every value measured:
+  // 200,000 is under the subsampling limit).
+  auto error = [&](double s) { return (torch::round(x / s).clamp(0, 15) * s - x).pow(2).sum().item<double>(); };
+  double best = 1e300, best_s = 0;
+  for (int k = 1; k <= 40; ++k) {
+    const double s = p * k / 40 / 15;
+    if (error(s) < best) best = error(s), best_s = s;
+  }
+  EXPECT_NEAR(mse->scale_value(), best_s, 1e-6 * best_s);
+  EXPECT_LT(best, error(pct->scale_value()));
+  EXPECT_EQ(sq::parse_calibration("mse"), sq::Calibration::Mse);
+  EXPECT_THAT(sq::test::error_of([] { sq::parse_calibration("max"); }), ::testing::HasSubstr("'max'"));
 }
 
 }  // namespace

@@ -34,7 +34,8 @@ inline const std::string& tiny_float_checkpoint() {
 // `spacequant sensitivity run` over the tiny set: 1 epoch per run, one thread.
 inline std::string tiny_sweep_args(const std::string& out, const std::string& layers) {
   return "sensitivity run --data " + tiny_dataset() + " --init " + tiny_float_checkpoint() + " --out " + out +
-         " --layers " + layers + " --epochs 1 --milestones 0.9 --calib-steps 1 --no-augment --threads 1 --workers 1";
+         " --layers " + layers + " --epochs 1 --milestones 0.9 --calib-steps 1 --no-augment --threads 1 --workers 1"
+         " --baseline-repeats 1";
 }
 
 }  // namespace sq::test

@@ -104,7 +104,7 @@ TEST(Allocate, BudgetSolverIsOptimalAndWithinBudget) {
     prev = a.predicted_loss;
   }
   EXPECT_THAT(sq::test::error_of([&] { sq::allocate_budget(costs, table(), 10.0, cand); }),
-              ::testing::HasSubstr("below the smallest"));
+              ::testing::HasSubstr("no map with the candidates fits the budget of 10 kbits"));
 }
 
 TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
@@ -127,7 +127,9 @@ TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
   std::ifstream in(dir + "/results.csv");
   std::string header, line;
   std::getline(in, header);
-  EXPECT_EQ(header, "layer,name,role,params,macs,probe,base,esa_score,e_q_deg,e_t_m,epochs,seconds");
+  EXPECT_EQ(header,
+            "layer,name,role,params,macs,probe,base,method,repeat,esa_score,e_q_deg,e_t_m,val_loss,predicted_delta,"
+            "delta_std,epochs,seconds");
   int n = 0;
   while (std::getline(in, line)) {
     if (n == 2) EXPECT_THAT(line, ::testing::StartsWith("1,features.1.conv.0.0,depthwise,288,"));
@@ -136,6 +138,7 @@ TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
   EXPECT_EQ(n, 53);
   sq::write_sweep_report(dir + "/report.md", back);
   EXPECT_THAT(sq::read_text_file(dir + "/report.md"), ::testing::HasSubstr("| 1 | 0 | features.0.0 |"));
+  EXPECT_THAT(sq::read_text_file(dir + "/report.md"), ::testing::HasSubstr("## Method qat"));
 }
 
 }  // namespace
@@ -157,15 +160,24 @@ TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
   ASSERT_EQ(budget.rc, 0) << budget.output;
   const auto b = sq::BitWidthConfig::load(dir + "/b.json", table());
   EXPECT_LE(sq::weight_kbits(b, table()), sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table()));
-  EXPECT_THAT(budget.output, ::testing::HasSubstr("predicted ESA loss"));
-  // A LUT budget: the FPGA cost model's LUTs of the conv units at 250 FPS.
-  auto luts = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --lut-budget 2000000 --out " + dir +
-                                "/l.json");
-  ASSERT_EQ(luts.rc, 0) << luts.output;
-  EXPECT_THAT(luts.output, ::testing::HasSubstr("budget 2000000.0 LUTs"));
-  auto tiny = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --lut-budget 1000 --out " + dir + "/t.json");
+  EXPECT_THAT(budget.output, ::testing::HasSubstr("predicted loss"));
+  EXPECT_THAT(budget.output, ::testing::HasSubstr("the reference map's"));
+  // An FPGA budget: LUT and BRAM18 of the conv units at 250 FPS, activations allocated too.
+  auto fpga = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --fpga-budget 0.85 --act-candidates 4,8"
+                                " --out " + dir + "/l.json");
+  ASSERT_EQ(fpga.rc, 0) << fpga.output;
+  EXPECT_THAT(fpga.output, ::testing::HasSubstr("budget 195840.0 LUT"));
+  EXPECT_THAT(fpga.output, ::testing::HasSubstr("budget 530.4 BRAM18"));
+  auto tiny = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --fpga-budget 0.01 --out " + dir + "/t.json");
   EXPECT_NE(tiny.rc, 0);
-  EXPECT_THAT(tiny.output, ::testing::HasSubstr("LUTs with the candidates"));
+  EXPECT_THAT(tiny.output, ::testing::HasSubstr("no map with the candidates fits the budget of 2304 LUT"));
+  // The merged CSV is a sweep too, and the FPGA-SpacePose form reads back as the same map.
+  sq::write_sweep_csv(dir + "/results.csv", sq::read_sweep_results(dir));
+  auto csv = sq::test::run_cli("allocate --sensitivity " + dir + "/results.csv --policy budget --budget-of paper"
+                               " --format fpga-spacepose --out " + dir + "/f.json");
+  ASSERT_EQ(csv.rc, 0) << csv.output;
+  EXPECT_TRUE(sq::read_json_file(dir + "/f.json").contains("inverted_residual"));
+  EXPECT_EQ(sq::BitWidthConfig::load(dir + "/f.json", table()).to_json(), b.to_json());
   // A sweep that misses layers needs --allow-partial.
   const std::string part = dir + "/part.jsonl";
   auto rows = sweep_with_deltas(delta);

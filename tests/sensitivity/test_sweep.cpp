@@ -46,13 +46,20 @@ TEST(Sweep, ThreeLayersGiveBaselinePlusThreeRowsFromTheLayerTable) {
   c.train.augment = false;
   c.train.calib_steps = 1;
   const auto s = sq::run_sweep(c);
-  EXPECT_EQ(s.ran, 4);
-  ASSERT_EQ(s.rows.size(), 4u);
+  EXPECT_EQ(s.ran, 5);
+  ASSERT_EQ(s.rows.size(), 5u);
+  // Two baselines: the second with the next seed on the same split, for the spread.
   EXPECT_TRUE(s.rows[0].is_baseline());
+  EXPECT_TRUE(s.rows[1].is_baseline());
+  EXPECT_EQ(s.rows[0].repeat, 0);
+  EXPECT_EQ(s.rows[1].repeat, 1);
+  EXPECT_EQ(sq::read_json_file(c.out + "/runs/baseline_repeat1/config.json").at("seed"), c.train.seed + 1);
+  EXPECT_EQ(sq::read_json_file(c.out + "/runs/baseline_repeat1/split.json"),
+            sq::read_json_file(c.out + "/runs/baseline/split.json"));
   const auto table = sq::LayerTable::build(sq::read_checkpoint_meta(c.init).model);
-  for (size_t k = 1; k < 4; ++k) {
+  for (size_t k = 2; k < 5; ++k) {
     const auto& r = s.rows[k];
-    const auto& l = table.at(c.layers[k - 1]);
+    const auto& l = table.at(c.layers[k - 2]);
     EXPECT_EQ(r.layer, l.index);
     EXPECT_EQ(r.name, l.name);
     EXPECT_EQ(r.role, sq::layer_role_name(l.role));

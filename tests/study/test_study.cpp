@@ -12,7 +12,11 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "models/layer_table.h"
+#include "quant/bitwidth_config.h"
+#include "study/report.h"
 #include "study/study.h"
+#include "train/checkpoint.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -23,7 +27,7 @@ using namespace sq::test;
 
 const char* kTiny =
     " --image-size 32x32 --width-mult 0.35 --ori-bins 4 --batch 8 --float-epochs 2 --qat-epochs 1 --sweep-epochs 1"
-    " --sweep-layers 0,4 --target-fps 5000 --workers 1";
+    " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --workers 1";
 
 std::string make_data(const std::string& root) {
   const auto r = run_cli("synth --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
@@ -65,16 +69,25 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   EXPECT_NE(r.output.find("study float: done before"), std::string::npos) << r.output;
   const auto state = read(out + "/study.json");
   for (const auto& s : sq::study_stages()) EXPECT_TRUE(state["stages"].contains(s)) << s;
-  for (const char* f : {"float/best.pt", "int8/best.pt", "paper/best.pt", "allocated/best.pt", "allocated.json",
+  for (const char* f : {"float/best.pt", "int8/best.pt", "paper/best.pt", "allocated/best.pt", "paper_seed2/best.pt",
+                        "allocated_seed2/best.pt", "allocated.json", "allocation.json", "allocated_bit_width.json",
                         "sensitivity/results.csv", "eval.json", "csim.json", "export/model.onnx", "export/hls/top.cpp",
                         "report.md"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
-  // The sweep measured the two layers asked for, plus its baseline.
+  // The qat sweep measured the two layers asked for and its two baselines; ptq every
+  // layer and two baselines; hessian every layer and its Float32 baseline.
   std::ifstream csv(out + "/sensitivity/results.csv");
   int lines = 0;
   for (std::string l; std::getline(csv, l);) ++lines;
-  EXPECT_EQ(lines, 1 + 3);
+  EXPECT_EQ(lines, 1 + 4 + 54 + 53);
+  // The FPGA-SpacePose form of the allocation is the same map; the seed-2 runs used the
+  // next seed on the first one's split.
+  const auto table = sq::LayerTable::build(sq::read_checkpoint_meta(out + "/allocated/best.pt").model);
+  EXPECT_EQ(sq::BitWidthConfig::load(out + "/allocated_bit_width.json", table).to_json(),
+            sq::BitWidthConfig::load(out + "/allocated.json", table).to_json());
+  EXPECT_EQ(read(out + "/paper_seed2/config.json")["seed"], read(out + "/paper/config.json")["seed"].get<uint64_t>() + 1);
+  EXPECT_EQ(read(out + "/paper_seed2/split.json"), read(out + "/paper/split.json"));
 
   // Table I rows: the integer engine's and csim's metrics equal the allocated model's.
   const auto eval = read(out + "/eval.json")["rows"];
@@ -96,13 +109,28 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   report << std::ifstream(out + "/report.md").rdbuf();
   for (const char* s : {"Table I", "Int8 QAT", "allocated, csim (HLS C++)", "equals the allocated mixed row",
                         "the csim row equals it too", "the integer graph equals the exact evaluation on all",
-                        " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png"})
+                        " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png",
+                        "Sensitivity methods", "Rank agreement", "Allocation against the paper map",
+                        "Quantizer health", "`paper_seed2`: "})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
   // A second resume has nothing left to do.
   r = run_cli("study --out " + out + " --resume");
   ASSERT_EQ(r.rc, 0) << r.output;
-  EXPECT_NE(r.output.find("0 stages ran, 9 were done before"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("0 stages ran, 11 were done before"), std::string::npos) << r.output;
+  EXPECT_EQ(read(out + "/eval.json")["seed_rows"].size(), 2u);
+  EXPECT_EQ(read(out + "/eval.json")["diagnostics"].size(), 5u);
+}
+
+TEST(StudyReport, TheAllocationWinsLosesOrTiesAgainstTheSeedSpread) {
+  // Paper seeds 0.50, 0.52 (s = 0.01414), allocated 0.40, 0.41 (s = 0.00707):
+  // sigma = sqrt(0.0002 / 2 + 0.00005 / 2) = 0.01118, difference 0.105.
+  auto m = sq::compare_maps({0.50, 0.52}, {0.40, 0.41});
+  EXPECT_NEAR(m.difference, 0.105, 1e-12);
+  EXPECT_NEAR(m.sigma, std::sqrt(0.000125), 1e-12);
+  EXPECT_EQ(m.verdict, "won");
+  EXPECT_EQ(sq::compare_maps({0.40, 0.41}, {0.50, 0.52}).verdict, "lost");
+  EXPECT_EQ(sq::compare_maps({0.50, 0.52}, {0.505, 0.515}).verdict, "tied");
 }
 
 TEST(Study, BadInputIsNamed) {

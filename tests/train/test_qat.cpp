@@ -15,6 +15,7 @@
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
+#include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/fs.h"
 
@@ -167,4 +168,64 @@ TEST(Qat, CliUsesFineTuningDefaultsAndRejectsBadBits) {
   auto bad = sq::test::run_cli(args + " --force --bits w9a4");
   EXPECT_NE(bad.rc, 0);
   EXPECT_THAT(bad.output, ::testing::HasSubstr("weight_bits 9"));
+}
+
+// Quantizer health: a healthy QAT model passes; one whose block-1 shared quantizer is
+// forced dead (scale so large every code is 0) is flagged dead, its output constant,
+// by the library, by the trainer's report and by `inspect` (exit 1).
+TEST(QuantDiagnostics, HealthyModelPassesAForcedDeadQuantizerIsFlagged) {
+  const std::string out = tmp("sq_qat_health");
+  auto c = qat_config(out, "paper");
+  c.epochs = 1;
+  sq::train(c);
+  const auto report = sq::read_json_file(out + "/quant_report.json");
+  EXPECT_EQ(report["when"], "after epoch 1");
+  auto loaded = sq::load_checkpoint(out + "/best.pt");
+  const sq::Dataset ds = sq::open_dataset(sq::test::tiny_dataset());
+  sq::LoaderOptions lo;
+  lo.batch_size = 8;
+  lo.image_size = sq::ImageSize{48, 64};
+  lo.workers = 1;
+  sq::DataLoader loader(sq::samples_for_split(ds, out + "/best.pt", "val"), ds.camera, lo);
+  const auto healthy = sq::inspect_quantization(loaded.model, loader, 0, torch::kCPU);
+  EXPECT_FALSE(healthy.constant_output());
+  EXPECT_GT(healthy.distinct_outputs, 1);
+  ASSERT_FALSE(healthy.quantizers.empty());
+  for (const auto& q : healthy.quantizers) {
+    EXPECT_FALSE(q.dead()) << q.name;
+    EXPECT_GE(q.distinct, 2) << q.name;
+    EXPECT_TRUE(std::isfinite(q.scale) && q.scale > 0) << q.name;
+    EXPECT_LT(q.zeros, 1.0) << q.name;
+  }
+  ASSERT_EQ(healthy.weights.size(), 52u);
+  for (const auto& w : healthy.weights) {
+    EXPECT_GT(w.relative_error, 0.0) << w.layer;  // 3..6-bit weights cannot be exact
+    EXPECT_LT(w.relative_error, 1.0) << w.layer;
+  }
+  // The input quantizer: 8-bit pixels, at most 256 codes, all at or above 0.
+  EXPECT_EQ(healthy.quantizers.front().name, "features.0.0.input_quant");
+  EXPECT_LE(healthy.quantizers.front().distinct, 256);
+  EXPECT_EQ(healthy.quantizers.front().low, healthy.quantizers.front().zeros);
+
+  {
+    torch::NoGradGuard g;
+    for (auto& item : loaded.model->named_parameters(true))
+      if (item.key() == "features.1.shared_quant.scale") item.value().fill_(1e6);
+  }
+  const auto dead = sq::inspect_quantization(loaded.model, loader, 0, torch::kCPU);
+  EXPECT_TRUE(dead.constant_output());
+  EXPECT_EQ(dead.distinct_outputs, 1);
+  const auto warnings = dead.warnings();
+  ASSERT_GE(warnings.size(), 2u);
+  EXPECT_THAT(warnings[0], ::testing::HasSubstr("collapsed"));
+  EXPECT_THAT(warnings[1], ::testing::HasSubstr("features.1.shared_quant is dead"));
+  sq::CheckpointMeta meta = loaded.meta;
+  sq::save_checkpoint(out + "/dead.pt", loaded.model, meta, nullptr);
+  auto cli = sq::test::run_cli("inspect --data " + sq::test::tiny_dataset() + " --checkpoint " + out + "/dead.pt --threads 1");
+  EXPECT_EQ(cli.rc, 1) << cli.output;
+  EXPECT_THAT(cli.output, ::testing::HasSubstr("WARNING: the backbone output is the same for all"));
+  EXPECT_THAT(cli.output, ::testing::HasSubstr("DEAD"));
+  auto ok = sq::test::run_cli("inspect --data " + sq::test::tiny_dataset() + " --checkpoint " + out + "/best.pt --threads 1");
+  EXPECT_EQ(ok.rc, 0) << ok.output;
+  EXPECT_THAT(ok.output, ::testing::HasSubstr("no dead quantizer"));
 }
