@@ -32,6 +32,8 @@ int train(int argc, char** argv) {
     ("ori-bins", "orientation bins per axis N (N^3 outputs)", cxxopts::value<int>()->default_value("16"))
     ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
     ("seed", "seed of split, init, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
+    ("split-seed", "the split's own seed (default: --seed), to repeat a run with another seed on one split",
+     cxxopts::value<uint64_t>()->default_value("0"))
     ("no-augment", "disable training augmentation")
     ("resume", "continue the run in --out from last.pt")
     ("stop-after", "stop after this many epochs in total (resume later)", cxxopts::value<int>()->default_value("0"))
@@ -67,6 +69,7 @@ int train(int argc, char** argv) {
   c.model.ori_bins = r["ori-bins"].as<int>();
   c.model.width_mult = r["width-mult"].as<double>();
   c.seed = r["seed"].as<uint64_t>();
+  c.split_seed = r["split-seed"].as<uint64_t>();
   c.augment = r.count("no-augment") == 0;
   c.stop_after = r["stop-after"].as<int>();
   c.device = r["device"].as<std::string>();

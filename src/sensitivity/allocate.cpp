@@ -176,15 +176,17 @@ std::vector<size_t> solve_one(const std::vector<std::vector<Choice>>& options, i
   return pick;
 }
 
-// Two resources: a knapsack on a kGrid x kGrid grid of the budgets (costs rounded to
-// cells), the exact sums checked after; a solution over budget is solved again on a
-// slightly smaller grid share.
-std::vector<size_t> solve_two(const std::vector<std::vector<Choice>>& options, const std::vector<int64_t>& budget) {
+// Two resources: a knapsack on a kGrid x kGrid grid of the budgets (costs rounded down
+// to cells, so every map within the budgets is on the grid), the exact sums checked
+// after; a resource the solution exceeds is solved again with a slightly smaller share
+// of its budget. Empty when no share gives a map within both budgets.
+std::vector<size_t> solve_grid(const std::vector<std::vector<Choice>>& options, const std::vector<int64_t>& budget) {
   constexpr int kGrid = 400;
   const size_t n = options.size();
-  for (double share = 1.0; share > 0.5; share -= 0.02) {
-    const double cell[2] = {share * budget[0] / kGrid, share * budget[1] / kGrid};
-    auto cells = [&](const Choice& o, int r) { return static_cast<int>(std::llround(o.cost[r] / std::max(cell[r], 1e-9))); };
+  double share[2] = {1.0, 1.0};
+  for (int attempt = 0; attempt < 25; ++attempt) {
+    const double cell[2] = {share[0] * budget[0] / kGrid, share[1] * budget[1] / kGrid};
+    auto cells = [&](const Choice& o, int r) { return static_cast<int>(std::floor(o.cost[r] / std::max(cell[r], 1e-9))); };
     std::vector<std::vector<std::pair<int, int>>> step(n);  // each choice's cells
     for (size_t i = 0; i < n; ++i)
       for (const auto& o : options[i]) step[i].emplace_back(cells(o, 0), cells(o, 1));
@@ -226,8 +228,50 @@ std::vector<size_t> solve_two(const std::vector<std::vector<Choice>>& options, c
       sum[1] += o.cost[1];
     }
     if (sum[0] <= budget[0] && sum[1] <= budget[1]) return pick;
+    for (int r = 0; r < 2; ++r)
+      if (sum[r] > budget[r]) share[r] -= 0.02;
   }
   return {};
+}
+
+// The second resource as a price: the exact one-resource solution of loss + lambda x
+// cost[1] for a range of lambdas; every answer is within the first budget by construction.
+std::vector<std::vector<size_t>> solve_priced(const std::vector<std::vector<Choice>>& options,
+                                              const std::vector<int64_t>& budget) {
+  std::vector<std::vector<size_t>> out;
+  double max_loss = 1e-12;
+  for (const auto& o : options)
+    for (const auto& c : o) max_loss = std::max(max_loss, c.loss);
+  for (double lambda = 0; lambda < 1e9; lambda = lambda == 0 ? 1e-6 : lambda * 4) {
+    auto priced = options;
+    for (auto& o : priced)
+      for (auto& c : o) c.loss += lambda * max_loss * static_cast<double>(c.cost[1]) / std::max<int64_t>(1, budget[1]);
+    out.push_back(solve_one(priced, budget[0]));
+  }
+  return out;
+}
+
+// The least loss among the grid's and the priced solutions that fit both budgets.
+std::vector<size_t> solve_two(const std::vector<std::vector<Choice>>& options, const std::vector<int64_t>& budget) {
+  auto candidates = solve_priced(options, budget);
+  candidates.push_back(solve_grid(options, budget));
+  std::vector<size_t> best;
+  double best_loss = std::numeric_limits<double>::infinity();
+  for (const auto& pick : candidates) {
+    if (pick.empty()) continue;
+    double loss = 0;
+    int64_t sum[2] = {0, 0};
+    for (size_t i = 0; i < pick.size(); ++i) {
+      loss += options[i][pick[i]].loss;
+      sum[0] += options[i][pick[i]].cost[0];
+      sum[1] += options[i][pick[i]].cost[1];
+    }
+    if (sum[0] <= budget[0] && sum[1] <= budget[1] && loss < best_loss - 1e-15) {
+      best = pick;
+      best_loss = loss;
+    }
+  }
+  return best;
 }
 
 }  // namespace

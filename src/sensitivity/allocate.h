@@ -4,8 +4,9 @@
 //           sweep, where layers 1, 0, 2 lead, this is exactly the `paper` preset).
 //   budget: per-layer weight (and, under an FPGA budget, activation) bits from candidate
 //           sets minimizing the predicted loss under a budget, solved by dynamic
-//           programming: exactly for one resource (weight memory, LUTs), on a 400 x 400
-//           grid checked against the exact sums for two (LUT and BRAM18 on a board).
+//           programming: exactly for one resource (weight memory, LUTs); for two (LUT and
+//           BRAM18 on a board) the best of a 400 x 400 grid of the budgets and of exact
+//           LUT solutions with BRAM18 priced in, each checked against the exact sums.
 // Sensitivities come from one method's rows (qat, ptq, hessian; results.h):
 //   qat, ptq  delta = run ESA - mean baseline ESA (floored at 0), uncertainty sigma = the
 //             sample standard deviation of the baseline repeats (their seeds differ);

@@ -108,6 +108,12 @@ void figures(std::ostringstream& out, const std::string& dir) {
   out << "\nPer-layer results: `sensitivity/results.csv`, `sensitivity/report.md`.\n\n";
 }
 
+double mean(const std::vector<double>& v) {
+  double m = 0;
+  for (double x : v) m += x / v.size();
+  return m;
+}
+
 double sample_std(const std::vector<double>& v) {
   if (v.size() < 2) return 0.0;
   double m = 0, s = 0;
@@ -156,31 +162,50 @@ void allocation(std::ostringstream& out, const std::string& dir) {
     return -1.0;
   };
   const std::vector<double> paper{esa("rows", "paper mixed QAT"), esa("seed_rows", "paper mixed QAT, seed 2")},
-      alloc{esa("rows", "allocated mixed QAT"), esa("seed_rows", "allocated mixed QAT, seed 2")};
-  const MapComparison m = compare_maps(paper, alloc);
+      alloc{esa("rows", "allocated mixed QAT"), esa("seed_rows", "allocated mixed QAT, seed 2")},
+      fpga{esa("seed_rows", "allocated (FPGA budget) mixed QAT"), esa("seed_rows", "allocated (FPGA budget) mixed QAT, seed 2")};
+  const nlohmann::json f = a.value("fpga", nlohmann::json::object());
+  const double paper_mean = mean(paper);
   out << "Sensitivities of method `" << a.at("method").get<std::string>() << "`; the same Float32 model, two seeds "
-      << "each (the second seed changes the training order, not the split).\n\n"
-      << "| map | weight kbits | predicted loss | ESA seed 1 | ESA seed 2 | mean |\n|---|---|---|---|---|---|\n"
+      << "each (the second seed changes the training order, not the split). Budgets: the paper map's weight memory, "
+      << "and the LUT and BRAM18 of its units folded for the target frame rate"
+      << (f.empty() ? "" : " (" + fmt("%.0f", f.at("budget_lut").get<double>()) + " LUT, " +
+                               fmt("%.0f", f.at("budget_bram18").get<double>()) + " BRAM18)")
+      << ".\n\n| map | weight kbits | predicted loss | ESA seed 1 | ESA seed 2 | mean |\n|---|---|---|---|---|---|\n"
       << "| paper | " << fmt("%.1f", a.at("paper_weight_kbits").get<double>()) << " | "
       << fmt("%.4g", a.at("paper_predicted_loss").get<double>()) << " | " << fmt("%.4f", paper[0]) << " | "
-      << fmt("%.4f", paper[1]) << " | " << fmt("%.4f", m.paper_mean) << " |\n"
-      << "| allocated | " << fmt("%.1f", a.at("weight_kbits").get<double>()) << " | "
-      << fmt("%.4g", a.at("predicted_loss").get<double>()) << " +- " << fmt("%.2g", a.at("predicted_sigma").get<double>())
-      << " | " << fmt("%.4f", alloc[0]) << " | " << fmt("%.4f", alloc[1]) << " | " << fmt("%.4f", m.allocated_mean)
-      << " |\n\n";
-  if (a.at("kept_paper_map").get<bool>()) {
-    out << "**Tied by construction**: the best allocation's predicted gain over the paper map ("
-        << fmt("%.4g", a.at("paper_predicted_loss").get<double>() - a.at("best_predicted_loss").get<double>())
-        << ") is inside its uncertainty (" << fmt("%.4g", a.at("difference_sigma").get<double>())
-        << "), so the allocator kept the paper map; the two rows differ only by training noise.\n\n";
-  } else {
-    out << "**The allocation " << m.verdict << "**: mean ESA " << fmt("%.4f", m.allocated_mean) << " against "
-        << fmt("%.4f", m.paper_mean) << ", a difference of " << fmt("%+.4f", m.difference) << " ("
-        << fmt("%+.1f%%", 100 * m.difference / m.paper_mean) << " of the paper's ESA; positive = better) against a "
-        << "seed spread of " << fmt("%.4f", m.sigma) << " (sigma of the difference of the means); "
-        << (m.verdict == "tied" ? "the difference is inside the spread." : "the difference exceeds the spread.")
-        << " Two seeds each make this weak evidence either way.\n\n";
+      << fmt("%.4f", paper[1]) << " | " << fmt("%.4f", paper_mean) << " |\n";
+  struct Candidate {
+    std::string name;
+    const nlohmann::json* info;
+    std::vector<double> esa;
+  };
+  std::vector<Candidate> maps{{"allocated, equal weight memory", &a, alloc}};
+  if (!f.empty()) maps.push_back({"allocated, equal LUT and BRAM18", &f, fpga});
+  for (const auto& m : maps)
+    out << "| " << m.name << " | " << fmt("%.1f", m.info->at("weight_kbits").get<double>()) << " | "
+        << fmt("%.4g", m.info->at("predicted_loss").get<double>()) << " +- "
+        << fmt("%.2g", m.info->at("predicted_sigma").get<double>()) << " | " << fmt("%.4f", m.esa[0]) << " | "
+        << fmt("%.4f", m.esa[1]) << " | " << fmt("%.4f", mean(m.esa)) << " |\n";
+  out << "\n";
+  for (const auto& m : maps) {
+    const MapComparison cmp = compare_maps(paper, m.esa);
+    out << "- " << m.name << ": ";
+    if (m.info->at("kept_paper_map").get<bool>()) {
+      out << "**tied by construction**: the best allocation's predicted gain over the paper map ("
+          << fmt("%.4g", a.at("paper_predicted_loss").get<double>() - m.info->at("best_predicted_loss").get<double>())
+          << ") is inside its uncertainty (" << fmt("%.4g", m.info->at("difference_sigma").get<double>())
+          << "), so the allocator kept the paper map; the rows differ only by training noise.\n";
+    } else {
+      out << "**the allocation " << cmp.verdict << "**: mean ESA " << fmt("%.4f", cmp.allocated_mean) << " against "
+          << fmt("%.4f", cmp.paper_mean) << ", a difference of " << fmt("%+.4f", cmp.difference) << " ("
+          << fmt("%+.1f%%", 100 * cmp.difference / cmp.paper_mean) << " of the paper's ESA; positive = better) against "
+          << "a seed spread of " << fmt("%.4f", cmp.sigma) << " (sigma of the difference of the means); "
+          << (cmp.verdict == "tied" ? "the difference is inside the spread" : "the difference exceeds the spread")
+          << ". Two seeds each make this weak evidence either way.\n";
+    }
   }
+  out << "\n";
   out << "Quantizer health on the validation split (`spacequant inspect`):\n\n";
   const nlohmann::json diagnostics = eval.value("diagnostics", nlohmann::json::object());  // items() needs it alive
   for (const auto& item : diagnostics.items()) {
@@ -241,8 +266,8 @@ void folding(std::ostringstream& out, const std::string& dir) {
 
 MapComparison compare_maps(const std::vector<double>& paper, const std::vector<double>& allocated) {
   MapComparison m;
-  for (double x : paper) m.paper_mean += x / paper.size();
-  for (double x : allocated) m.allocated_mean += x / allocated.size();
+  m.paper_mean = mean(paper);
+  m.allocated_mean = mean(allocated);
   m.difference = m.paper_mean - m.allocated_mean;
   const double sp = sample_std(paper), sa = sample_std(allocated);
   m.sigma = std::sqrt(sp * sp / paper.size() + sa * sa / allocated.size());

@@ -6,8 +6,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "export/exporter.h"
+#include "export/hls/cost_model.h"
+#include "export/hls/layer_cost.h"
 #include "export/hls/csim.h"
 #include "export/engine_agreement.h"
 #include "export/integer_backbone.h"
@@ -97,7 +100,7 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
 const std::vector<std::string>& study_stages() {
   static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
                                                "paper",       "allocated", "paper_seed2",     "allocated_seed2",
-                                               "eval",        "export",    "csim"};
+                                               "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim"};
   return stages;
 }
 
@@ -128,7 +131,7 @@ TrainConfig train_config(const StudyConfig& c, const StudyPaths& p, const std::s
     const bool second = run.size() > 6 && run.compare(run.size() - 6, 6, "_seed2") == 0;
     const std::string map = second ? run.substr(0, run.size() - 6) : run;
     t.init = p.best("float");
-    t.bits = map == "allocated" ? p.at("allocated.json") : map;
+    t.bits = map == "allocated" || map == "allocated_fpga" ? p.at(map + ".json") : map;
     t.seed = c.seed + (second ? 1 : 0);
     t.split_seed = c.seed;
     t.epochs = c.qat_epochs;
@@ -193,6 +196,26 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
   const Allocation best =
       allocate_budget(costs, table, weight_kbits(paper, table), c.candidates, paper.shared_act_bits(), fixed);
   const Allocation a = keep_reference_unless_better(best, costs, table, paper);
+  // The same at equal FPGA resources: the LUT and BRAM18 of the paper map's units folded
+  // for the target frame rate on the board (export/hls/layer_cost.h).
+  std::set<int> wbits(c.candidates.begin(), c.candidates.end());
+  for (const auto& l : paper.layers()) wbits.insert(l.weight_bits);
+  const BudgetCosts fpga = fpga_costs(table, {wbits.begin(), wbits.end()}, {paper.shared_act_bits()}, c.target_fps,
+                                      c.clock_mhz, board_by_name(c.board));
+  std::vector<double> resources(2, 0.0);
+  for (const auto& l : table.layers()) {
+    const auto cost = fpga.cost(l.index, paper.layer(l.index).weight_bits, paper.layer(l.index).act_bits);
+    resources[0] += cost[0];
+    resources[1] += cost[1];
+  }
+  AllocationRequest req;
+  req.weight_candidates = c.candidates;
+  req.act_candidates = {paper.shared_act_bits()};
+  req.shared_act_bits = paper.shared_act_bits();
+  req.fixed = fixed;
+  const Allocation fpga_best = allocate_with_costs(costs, table, fpga, resources, req);
+  const Allocation f = keep_reference_unless_better(fpga_best, costs, table, paper);
+  write_json_atomic(p.at("allocated_fpga.json"), f.config.to_json());
   write_json_atomic(p.at("allocated.json"), a.config.to_json());
   write_json_atomic(p.at("allocated_bit_width.json"), config_to_fpga_spacepose(a.config, table));
   write_json_atomic(p.at("allocation.json"), {{"method", c.allocation_method},
@@ -205,7 +228,17 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
                                               {"paper_predicted_loss", a.reference_loss},
                                               {"difference_sigma", a.difference_sigma},
                                               {"kept_paper_map", a.kept_reference},
-                                              {"unmeasured_layers", unmeasured_layers(costs)}});
+                                              {"unmeasured_layers", unmeasured_layers(costs)},
+                                              {"fpga",
+                                               {{"budget_lut", resources[0]},
+                                                {"budget_bram18", resources[1]},
+                                                {"used", f.budget_used},
+                                                {"weight_kbits", f.weight_kbits},
+                                                {"predicted_loss", f.predicted_loss},
+                                                {"predicted_sigma", f.predicted_sigma},
+                                                {"best_predicted_loss", fpga_best.predicted_loss},
+                                                {"difference_sigma", f.difference_sigma},
+                                                {"kept_paper_map", f.kept_reference}}}});
   std::printf("study allocate (%s): %.1f kbits of weights (paper %.1f), predicted loss %.4g +- %.4g against the "
               "paper map's %.4g%s\n",
               c.allocation_method.c_str(), a.weight_kbits, weight_kbits(paper, table), a.predicted_loss,
@@ -259,9 +292,13 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   // The second seed of each map, and every quantized model's quantizer health.
   nlohmann::json seed_rows = nlohmann::json::array(), diagnostics = nlohmann::json::object();
   for (const auto& [name, run] : std::vector<std::pair<std::string, std::string>>{
-           {"paper mixed QAT, seed 2", "paper_seed2"}, {"allocated mixed QAT, seed 2", "allocated_seed2"}})
+           {"paper mixed QAT, seed 2", "paper_seed2"},
+           {"allocated mixed QAT, seed 2", "allocated_seed2"},
+           {"allocated (FPGA budget) mixed QAT", "allocated_fpga"},
+           {"allocated (FPGA budget) mixed QAT, seed 2", "allocated_fpga_seed2"}})
     seed_rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
-  for (const char* run : {"int8", "paper", "allocated", "paper_seed2", "allocated_seed2"}) {
+  for (const char* run : {"int8", "paper", "allocated", "paper_seed2", "allocated_seed2", "allocated_fpga",
+                          "allocated_fpga_seed2"}) {
     LoadedCheckpoint m = load_checkpoint(p.best(run));
     DataLoader val(samples_for_split(ds, p.best(run), "val"), ds.camera, lo);
     diagnostics[run] = quant_report_to_json(inspect_quantization(m.model, val, 0, torch::kCPU));
@@ -326,9 +363,10 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
 }
 
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
-  if (stage == "float" || stage == "int8" || stage == "paper" || stage == "allocated" || stage == "paper_seed2" ||
-      stage == "allocated_seed2")
-    return train_stage(c, p, stage);
+  static const std::set<std::string> training{"float",       "int8",           "paper",
+                                               "allocated",   "paper_seed2",    "allocated_seed2",
+                                               "allocated_fpga", "allocated_fpga_seed2"};
+  if (training.count(stage)) return train_stage(c, p, stage);
   if (stage == "sensitivity") return sensitivity_stage(c, p);
   if (stage == "allocate") return allocate_stage(c, p);
   if (stage == "eval") return eval_stage(c, p);
@@ -359,7 +397,8 @@ StudyResult run_study(const StudyConfig& requested) {
     SQ_CHECK(!requested.data.empty(), "study: --data is required");
     prepare_output_dir(c.out, c.force, "study directory");
     // --force starts over: no stage may pick up a previous study's runs.
-    for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2", "export",
+    for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2",
+                            "allocated_fpga", "allocated_fpga_seed2", "allocated_fpga.json", "export",
                             "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json",
                             "report.md"})
       fs::remove_all(p.at(old));

@@ -12,6 +12,8 @@
 //   paper        QAT with the paper's bit widths                   DIR/paper/
 //   allocated    QAT with the allocated bit widths                 DIR/allocated/
 //   paper_seed2, allocated_seed2: the same with the next seed      DIR/paper_seed2/, allocated_seed2/
+//   allocated_fpga(_seed2): QAT of the map allocated within the
+//                paper map's LUT and BRAM18 at the target rate     DIR/allocated_fpga/, allocated_fpga.json
 //   eval         every model on the validation split, the allocated
 //                one through the integer engine too, and every
 //                quantized model's quantizer health                DIR/eval.json

@@ -435,6 +435,16 @@ TEST(FpgaBudget, CostsGrowWithBitsAndTheAllocationFitsLutAndBramOfTheBoard) {
   EXPECT_EQ(a.act_bits[2], req.shared_act_bits);
   EXPECT_NE(sq::test::error_of([&] { sq::allocate_with_costs(costs, table, fpga, {0.5 * lut3, 1e9}, req); }).find("LUT"),
             std::string::npos);
+  // A budget exactly the resources of one map (all 4-bit) is met, however tight.
+  std::vector<double> exact(2, 0.0);
+  for (int i = 0; i < 52; ++i) {
+    const auto c = fpga.cost(i, 4, 4);
+    exact[0] += c[0];
+    exact[1] += c[1];
+  }
+  const sq::Allocation tight = sq::allocate_with_costs(costs, table, fpga, exact, req);
+  EXPECT_LE(tight.budget_used[0], exact[0]);
+  EXPECT_LE(tight.budget_used[1], exact[1]);
   // Activation bits cost nothing in weight memory: candidates there are an error.
   EXPECT_NE(sq::test::error_of([&] {
               sq::allocate_with_costs(costs, table, sq::weight_memory_costs(table), {1e9}, req);

@@ -70,7 +70,7 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   const auto state = read(out + "/study.json");
   for (const auto& s : sq::study_stages()) EXPECT_TRUE(state["stages"].contains(s)) << s;
   for (const char* f : {"float/best.pt", "int8/best.pt", "paper/best.pt", "allocated/best.pt", "paper_seed2/best.pt",
-                        "allocated_seed2/best.pt", "allocated.json", "allocation.json", "allocated_bit_width.json",
+                        "allocated_seed2/best.pt", "allocated_fpga/best.pt", "allocated_fpga.json", "allocated.json", "allocation.json", "allocated_bit_width.json",
                         "sensitivity/results.csv", "eval.json", "csim.json", "export/model.onnx", "export/hls/top.cpp",
                         "report.md"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
@@ -111,15 +111,20 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
                         "the csim row equals it too", "the integer graph equals the exact evaluation on all",
                         " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png",
                         "Sensitivity methods", "Rank agreement", "Allocation against the paper map",
-                        "Quantizer health", "`paper_seed2`: "})
+                        "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18"})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
   // A second resume has nothing left to do.
   r = run_cli("study --out " + out + " --resume");
   ASSERT_EQ(r.rc, 0) << r.output;
-  EXPECT_NE(r.output.find("0 stages ran, 11 were done before"), std::string::npos) << r.output;
-  EXPECT_EQ(read(out + "/eval.json")["seed_rows"].size(), 2u);
-  EXPECT_EQ(read(out + "/eval.json")["diagnostics"].size(), 5u);
+  EXPECT_NE(r.output.find("0 stages ran, 13 were done before"), std::string::npos) << r.output;
+  EXPECT_EQ(read(out + "/eval.json")["seed_rows"].size(), 4u);
+  EXPECT_EQ(read(out + "/eval.json")["diagnostics"].size(), 7u);
+  // The FPGA allocation stays within the paper map's LUT and BRAM18.
+  const auto fpga = read(out + "/allocation.json")["fpga"];
+  EXPECT_LE(fpga["used"].empty() ? 0.0 : fpga["used"][0].get<double>(), fpga["budget_lut"].get<double>());
+  EXPECT_LE(fpga["used"].empty() ? 0.0 : fpga["used"][1].get<double>(), fpga["budget_bram18"].get<double>());
+  EXPECT_GT(fpga["budget_lut"].get<double>(), 0.0);
 }
 
 TEST(StudyReport, TheAllocationWinsLosesOrTiesAgainstTheSeedSpread) {
