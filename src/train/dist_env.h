@@ -1,0 +1,33 @@
+// Where a process stands in a data-parallel job, read as PyTorch's launchers set it:
+//   torchrun:  RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT;
+//   SLURM srun: SLURM_PROCID, SLURM_NTASKS, SLURM_LOCALID, and the master from the first
+//              host of SLURM_JOB_NODELIST (or SLURM_NODELIST) unless MASTER_ADDR is set;
+//              MASTER_PORT, else 29500.
+// torchrun's variables win when both are present. Without either, a single process
+// (world size 1): nothing changes. The first step of data-parallel training over c10d
+// (issue 17); no torch here.
+#pragma once
+
+#include <cstdlib>
+#include <functional>
+#include <string>
+
+namespace sq {
+
+struct DistEnv {
+  int rank = 0, world_size = 1, local_rank = 0;
+  std::string master_addr = "127.0.0.1";
+  int master_port = 29500;
+  std::string launcher = "none";  // "none", "torchrun", "slurm"
+  bool distributed() const { return world_size > 1; }
+};
+
+// `lookup` returns a variable's value or nullptr (std::getenv by default). Errors name
+// the variable, its value and what is allowed.
+using EnvLookup = std::function<const char*(const char*)>;
+DistEnv read_dist_env(const EnvLookup& lookup = [](const char* name) { return static_cast<const char*>(std::getenv(name)); });
+
+// The first host of a SLURM node list: "node[01-04,07],gpu3" -> "node01", "a,b" -> "a".
+std::string first_slurm_host(const std::string& nodelist);
+
+}  // namespace sq

@@ -1,0 +1,71 @@
+// The launch environment of a data-parallel job, as torchrun and srun set it.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "support/test_support.h"
+#include "train/dist_env.h"
+
+namespace {
+
+sq::EnvLookup env(const std::map<std::string, std::string>& vars) {
+  return [vars](const char* name) -> const char* {
+    const auto it = vars.find(name);
+    return it == vars.end() ? nullptr : it->second.c_str();
+  };
+}
+
+TEST(DistEnv, NoLauncherIsOneProcess) {
+  const auto e = sq::read_dist_env(env({}));
+  EXPECT_FALSE(e.distributed());
+  EXPECT_EQ(e.launcher, "none");
+  EXPECT_EQ(e.world_size, 1);
+}
+
+TEST(DistEnv, TorchrunVariables) {
+  const auto e = sq::read_dist_env(
+      env({{"RANK", "3"}, {"WORLD_SIZE", "4"}, {"LOCAL_RANK", "1"}, {"MASTER_ADDR", "10.0.0.2"}, {"MASTER_PORT", "29511"}}));
+  EXPECT_TRUE(e.distributed());
+  EXPECT_EQ(e.launcher, "torchrun");
+  EXPECT_EQ(e.rank, 3);
+  EXPECT_EQ(e.world_size, 4);
+  EXPECT_EQ(e.local_rank, 1);
+  EXPECT_EQ(e.master_addr, "10.0.0.2");
+  EXPECT_EQ(e.master_port, 29511);
+}
+
+TEST(DistEnv, SlurmVariablesWithTheMasterFromTheNodeList) {
+  const auto e = sq::read_dist_env(env({{"SLURM_PROCID", "5"},
+                                        {"SLURM_NTASKS", "8"},
+                                        {"SLURM_LOCALID", "1"},
+                                        {"SLURM_JOB_NODELIST", "gpu[007-010,012],cpu1"}}));
+  EXPECT_EQ(e.launcher, "slurm");
+  EXPECT_EQ(e.rank, 5);
+  EXPECT_EQ(e.world_size, 8);
+  EXPECT_EQ(e.local_rank, 1);
+  EXPECT_EQ(e.master_addr, "gpu007");
+  EXPECT_EQ(e.master_port, 29500);
+  EXPECT_EQ(sq::first_slurm_host("a,b"), "a");
+  EXPECT_EQ(sq::first_slurm_host("n[5-9]"), "n5");
+  EXPECT_EQ(sq::first_slurm_host("rack[3]-node"), "rack3-node");
+  // torchrun's variables win over SLURM's.
+  const auto both = sq::read_dist_env(env({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"SLURM_PROCID", "1"}, {"SLURM_NTASKS", "4"}}));
+  EXPECT_EQ(both.launcher, "torchrun");
+  EXPECT_EQ(both.world_size, 2);
+}
+
+TEST(DistEnv, BadValuesNameTheVariable) {
+  using sq::test::error_of;
+  EXPECT_THAT(error_of([] { sq::read_dist_env(env({{"RANK", "2"}, {"WORLD_SIZE", "2"}})); }),
+              ::testing::HasSubstr("RANK='2' is not an integer in 0..1"));
+  EXPECT_THAT(error_of([] { sq::read_dist_env(env({{"RANK", "x"}, {"WORLD_SIZE", "2"}})); }),
+              ::testing::HasSubstr("RANK='x'"));
+  EXPECT_THAT(error_of([] { sq::read_dist_env(env({{"WORLD_SIZE", "2"}})); }),
+              ::testing::HasSubstr("RANK and WORLD_SIZE must both be set"));
+  EXPECT_THAT(error_of([] { sq::read_dist_env(env({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"MASTER_PORT", "70000"}})); }),
+              ::testing::HasSubstr("MASTER_PORT='70000'"));
+  EXPECT_THAT(error_of([] { sq::first_slurm_host("node[01-"); }), ::testing::HasSubstr("node[01-"));
+}
+
+}  // namespace
