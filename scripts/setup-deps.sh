@@ -4,7 +4,7 @@
 set -euo pipefail
 PACKAGES=(
   build-essential cmake ccache pkg-config
-  libtorch-dev libopencv-dev libeigen3-dev libcxxopts-dev libgtest-dev nlohmann-json3-dev
+  libtorch-dev libgloo-dev libopencv-dev libeigen3-dev libcxxopts-dev libgtest-dev nlohmann-json3-dev
   libonnx-dev libprotobuf-dev protobuf-compiler
   libgoogle-perftools-dev   # tcmalloc: the caching allocator linked into every binary
   libopenblas0-openmp       # BLAS behind libtorch's Linear layers (the heads); else the reference BLAS

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <sstream>
 
+#include "train/trainer.h"
 #include "util/error.h"
 
 namespace sq::cli {
@@ -36,6 +37,20 @@ std::vector<double> parse_number_list(const std::string& flag, const std::string
 
 void require(const cxxopts::ParseResult& r, const std::string& flag) {
   SQ_CHECK(r.count(flag), "--" << flag << " is required");
+}
+
+void add_data_parallel_options(cxxopts::Options& options) {
+  options.add_options("data parallel (launched by torchrun or srun)")
+    ("dist-backend", "gloo or nccl (default: nccl on CUDA, gloo on the CPU)", cxxopts::value<std::string>()->default_value(""))
+    ("dist-timeout", "seconds a collective or the rendezvous may wait before it is an error",
+     cxxopts::value<int>()->default_value("1800"))
+    ("sync-bn", "batch norm statistics over the global batch (default: each process's own batch)");
+}
+
+void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c) {
+  c.dist_backend = r["dist-backend"].as<std::string>();
+  c.dist_timeout = r["dist-timeout"].as<int>();
+  c.sync_bn = r.count("sync-bn") > 0;
 }
 
 }  // namespace sq::cli

@@ -7,6 +7,10 @@
 
 #include "util/error.h"
 
+namespace sq {
+struct TrainConfig;
+}
+
 namespace sq::cli {
 
 // Parses argv; prints help and returns false when --help was given.
@@ -15,5 +19,9 @@ bool parse_or_help(cxxopts::Options& options, int argc, char** argv, cxxopts::Pa
 std::vector<double> parse_number_list(const std::string& flag, const std::string& text);
 // Requires a flag to be present; error names it.
 void require(const cxxopts::ParseResult& r, const std::string& flag);
+
+// Data parallel under torchrun / srun: --dist-backend, --dist-timeout, --sync-bn.
+void add_data_parallel_options(cxxopts::Options& options);
+void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c);
 
 }  // namespace sq::cli

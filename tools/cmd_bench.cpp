@@ -5,13 +5,15 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"
+#include "train/distributed.h"
 
 namespace sq::cli {
 
 int bench(int argc, char** argv) {
-  cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader [options]: prints one JSON line.");
+  cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader|allreduce [options]: prints one JSON line\n"
+                    "(allreduce: one step's gradient all-reduce, under torchrun or srun; rank 0 prints).");
   o.add_options()
-    ("what", "train-step, infer or loader", cxxopts::value<std::string>())
+    ("what", "train-step, infer, loader or allreduce", cxxopts::value<std::string>())
     ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
     ("engine", "infer: torch (what eval runs: Float32 or the exact quantized evaluation), int (the export's integer graph), fake-quant (training's forward, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
     ("int-path", "infer --engine int: fast (libtorch convolutions over codes) or reference (plain loops)",
@@ -45,7 +47,8 @@ int bench(int argc, char** argv) {
   c.steps = r["steps"].as<int>();
   c.data = r["data"].as<std::string>();
   c.workers = r["workers"].as<int>();
-  std::printf("%s\n", run_bench(c).dump().c_str());
+  const auto result = run_bench(c);
+  if (Distributed::instance().rank() == 0) std::printf("%s\n", result.dump().c_str());
   return 0;
 }
 

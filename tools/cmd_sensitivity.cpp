@@ -6,6 +6,7 @@
 #include "data/preprocess.h"
 #include "sensitivity/plot.h"
 #include "sensitivity/sweep.h"
+#include "train/distributed.h"
 #include "util/fs.h"
 
 namespace sq::cli {
@@ -45,6 +46,7 @@ int run(int argc, char** argv) {
     ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
     ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  add_data_parallel_options(o);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   for (const char* f : {"data", "init", "out"}) require(r, f);
@@ -78,8 +80,10 @@ int run(int argc, char** argv) {
   t.threads = r["threads"].as<int>();
   t.workers = r["workers"].as<int>();
   t.device = r["device"].as<std::string>();
+  read_data_parallel_options(r, t);
   const SweepSummary s = run_sweep(c);
-  std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s\n", s.ran, s.skipped, s.rows.size(),
+  if (Distributed::instance().rank() == 0)
+    std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s\n", s.ran, s.skipped, s.rows.size(),
               results_path(c.out).c_str());
   return 0;
 }

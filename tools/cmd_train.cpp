@@ -3,6 +3,7 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"
+#include "train/distributed.h"
 #include "train/trainer.h"
 #include "util/progress.h"
 
@@ -31,6 +32,7 @@ int train(int argc, char** argv) {
     ("image-size", "network input HxW", cxxopts::value<std::string>()->default_value("240x240"))
     ("ori-bins", "orientation bins per axis N (N^3 outputs)", cxxopts::value<int>()->default_value("16"))
     ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
+    ("dropout", "dropout before the orientation head", cxxopts::value<double>()->default_value("0.2"))
     ("seed", "seed of split, init, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
     ("split-seed", "the split's own seed (default: --seed), to repeat a run with another seed on one split",
      cxxopts::value<uint64_t>()->default_value("0"))
@@ -41,6 +43,7 @@ int train(int argc, char** argv) {
     ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
     ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("force", "overwrite a non-empty run directory");
+  add_data_parallel_options(o);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "out");
@@ -68,6 +71,7 @@ int train(int argc, char** argv) {
   c.model.image_w = size.w;
   c.model.ori_bins = r["ori-bins"].as<int>();
   c.model.width_mult = r["width-mult"].as<double>();
+  c.model.dropout = r["dropout"].as<double>();
   c.seed = r["seed"].as<uint64_t>();
   c.split_seed = r["split-seed"].as<uint64_t>();
   c.augment = r.count("no-augment") == 0;
@@ -76,9 +80,10 @@ int train(int argc, char** argv) {
   c.threads = r["threads"].as<int>();
   c.workers = r["workers"].as<int>();
   c.force = r.count("force") > 0;
+  read_data_parallel_options(r, c);
 
   TrainResult res = sq::train(c);
-  if (!res.history.empty()) {
+  if (!res.history.empty() && Distributed::instance().rank() == 0) {
     std::printf("best epoch %d: val ESA %.4f, e_q %.2f deg, e_t %.3f m  (run directory: %s)\n", res.best_epoch,
                 res.best.esa_score, res.best.e_q_deg, res.best.e_t_m, c.out.c_str());
   }

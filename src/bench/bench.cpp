@@ -12,6 +12,7 @@
 #include "data/loader.h"
 #include "export/integer_backbone.h"
 #include "models/ursonet.h"
+#include "train/distributed.h"
 #include "train/loss.h"
 #include "train/orientation.h"
 #include "util/allocator.h"
@@ -128,7 +129,33 @@ nlohmann::json run_bench(const BenchConfig& c) {
       }
     });
   }
-  SQ_FAIL("bench '" << c.what << "': allowed: train-step, infer, loader");
+  if (c.what == "allreduce") {
+    // One step's gradient all-reduce, blocking, in the buckets training uses; run under
+    // torchrun / srun. Bytes are the model's parameters; Gloo's ring moves each rank's
+    // 2 (N - 1) / N of them over the network.
+    Distributed& dist = Distributed::instance();
+    SQ_CHECK(dist.active(), "bench allreduce: launch it with two or more processes (torchrun or srun)");
+    MobileURSONet model(mc, bits);
+    int64_t numel = 0;
+    for (const auto& p : model->parameters()) numel += p.numel();
+    std::vector<torch::Tensor> buckets;
+    constexpr int64_t kBucket = (1 << 20) / 4;  // GradientReducer's 1 MiB, float32
+    for (int64_t done = 0; done < numel; done += kBucket) buckets.push_back(torch::ones({std::min(kBucket, numel - done)}));
+    auto j = time_steps(c, [&] {
+      std::vector<std::shared_ptr<Distributed::Pending>> pending;
+      for (auto& b : buckets) pending.push_back(dist.all_reduce_async(b));
+      for (auto& p : pending) dist.wait(*p, "bench all-reduce");
+    });
+    const double bytes = 4.0 * numel;
+    j["world_size"] = dist.world_size();
+    j["backend"] = dist.backend();
+    j["bytes_per_step"] = bytes;
+    j["buckets"] = buckets.size();
+    j["bus_gb_per_s"] = bytes * 2.0 * (dist.world_size() - 1) / dist.world_size() / j["median_s"].get<double>() / 1e9;
+    j.erase("images_per_s");
+    return j;
+  }
+  SQ_FAIL("bench '" << c.what << "': allowed: train-step, infer, loader, allreduce");
 }
 
 }  // namespace sq

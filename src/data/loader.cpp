@@ -63,7 +63,7 @@ struct DataLoader::Impl {
   std::vector<std::thread> threads;
 
   int64_t batch_count() const {
-    const int64_t n = static_cast<int64_t>(samples.size()), b = opt.batch_size;
+    const int64_t n = static_cast<int64_t>(samples.size()), b = opt.batch_size * opt.shards;
     return opt.drop_last ? n / b : (n + b - 1) / b;
   }
 
@@ -120,7 +120,7 @@ struct DataLoader::Impl {
 
   // Batch `b` of the current epoch: a pure function of (samples, options, epoch, b).
   Batch build(int64_t b) const {
-    const int64_t begin = b * opt.batch_size;
+    const int64_t begin = (b * opt.shards + opt.shard) * opt.batch_size;
     const int64_t end = std::min<int64_t>(begin + opt.batch_size, static_cast<int64_t>(samples.size()));
     const int64_t count = end - begin, h = opt.image_size.h, w = opt.image_size.w;
     Batch out;
@@ -174,6 +174,9 @@ DataLoader::DataLoader(std::vector<Sample> samples, Camera camera, LoaderOptions
   SQ_CHECK(options.image_size.h >= 1 && options.image_size.w >= 1,
            "loader image size must be positive, got " << options.image_size.h << "x" << options.image_size.w);
   SQ_CHECK(camera.width > 0 && camera.height > 0, "loader camera size must be positive");
+  SQ_CHECK(options.shards >= 1 && options.shard >= 0 && options.shard < options.shards,
+           "loader shard " << options.shard << " of " << options.shards << ": need 0 <= shard < shards");
+  SQ_CHECK(options.shards == 1 || options.drop_last, "a sharded loader must drop the last partial global batch");
   impl_->samples = std::move(samples);
   impl_->camera = camera.resized(options.image_size.w, options.image_size.h);
   impl_->opt = options;

@@ -34,6 +34,9 @@ struct LoaderOptions {
   int prefetch = 4;  // batches decoded ahead
   uint64_t seed = 0;
   bool drop_last = false;
+  // Data parallel: this process's part of each global batch of batch_size * shards
+  // samples (one process with the global batch reads the same order); needs drop_last.
+  int shard = 0, shards = 1;
 };
 
 class DataLoader {

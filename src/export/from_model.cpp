@@ -32,7 +32,7 @@ ConvSpec conv_spec(QuantConv2dImpl& conv) {
   return s;
 }
 
-BatchNormSpec bn_spec(torch::nn::BatchNorm2dImpl& bn) {
+BatchNormSpec bn_spec(SyncableBatchNorm2dImpl& bn) {
   return {to_doubles(bn.weight), to_doubles(bn.bias), to_doubles(bn.running_mean), to_doubles(bn.running_var),
           bn.options.eps()};
 }
@@ -80,7 +80,7 @@ class Builder : public BackboneWalker {
     bn.op = OpType::BatchNorm;
     bn.name = l.bn_name;
     bn.inputs = {l.name};
-    bn.bn = bn_spec(idx_.get<torch::nn::BatchNorm2dImpl>(l.bn_name));
+    bn.bn = bn_spec(idx_.get<SyncableBatchNorm2dImpl>(l.bn_name));
     g_.add(bn, {l.cout, l.out_h, l.out_w});
     quantize(name, q, l.bn_name);
   }

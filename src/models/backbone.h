@@ -7,13 +7,16 @@
 // own conv / activation / block modules and keeps the names, the order and this builder.
 #pragma once
 
+#include <torch/nn/cloneable.h>
 #include <torch/nn/module.h>
+#include <torch/nn/options/batchnorm.h>
 #include <torch/nn/modules/container/any.h>
 #include <torch/nn/modules/container/sequential.h>
 
 #include <functional>
 #include <vector>
 
+#include "models/cross_process.h"
 #include "models/layer_table.h"
 
 namespace sq {
@@ -38,6 +41,28 @@ class InvertedResidualImpl : public torch::nn::Module {
 };
 TORCH_MODULE(InvertedResidual);
 
+// The backbone's batch norm: torch's BatchNorm2d (the same parameters, buffers, names,
+// options and arithmetic: weight, bias, running_mean, running_var, num_batches_tracked)
+// whose training statistics can span the processes of a data-parallel job, as PyTorch's
+// SyncBatchNorm: with `sync` set, mean and biased variance over the global batch (sums in
+// float64) and the running variance unbiased over the global count. Its own class
+// because Debian's libtorch does not export what a subclass of BatchNorm2dImpl needs.
+class SyncableBatchNorm2dImpl : public torch::nn::Cloneable<SyncableBatchNorm2dImpl> {
+ public:
+  explicit SyncableBatchNorm2dImpl(const torch::nn::BatchNorm2dOptions& options);
+  void reset() override;
+  void reset_running_stats();
+  torch::Tensor forward(const torch::Tensor& x);
+  void pretty_print(std::ostream& stream) const override;
+
+  torch::nn::BatchNorm2dOptions options;
+  torch::Tensor weight, bias, running_mean, running_var, num_batches_tracked;
+  CrossProcessSum sync;
+};
+TORCH_MODULE(SyncableBatchNorm2d);
+// Sets (or clears, with an empty function) `sync` on every such batch norm; returns how many.
+int set_batch_norm_sync(torch::nn::Module& module, const CrossProcessSum& sum);
+
 // The layers of features.<block>, in forward order (pointers into the LayerTable).
 struct BlockLayers {
   int block = 0;
@@ -59,7 +84,7 @@ struct BackboneParts {
   std::function<torch::nn::AnyModule(const BlockLayers&, torch::nn::Sequential)> block;
 };
 
-// Conv2d / BatchNorm2d / ReLU6 / InvertedResidual, as torchvision.
+// Conv2d / BatchNorm2d (SyncableBatchNorm2d) / ReLU6 / InvertedResidual, as torchvision.
 BackboneParts float_backbone_parts();
 
 // features = Sequential(ConvBNAct, InvertedResidual x17, ConvBNAct). Checks that every

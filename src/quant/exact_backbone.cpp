@@ -93,7 +93,7 @@ class ExactBackbone::Builder : public BackboneWalker {
 
   void layer(const LayerInfo& l, ActQuantizerImpl& q, const std::string& name, const std::string& from) override {
     auto& conv = idx_.get<QuantConv2dImpl>(l.name);
-    auto& bn = idx_.get<torch::nn::BatchNorm2dImpl>(l.bn_name);
+    auto& bn = idx_.get<SyncableBatchNorm2dImpl>(l.bn_name);
     auto& wq = *conv.weight_quant;
     const ValueInfo& in = values_.at(from);
     Step s;

@@ -54,10 +54,10 @@ double validation_loss(MobileURSONet& model, DataLoader& loader, const Orientati
   return n ? sum / n : 0.0;
 }
 
-std::vector<torch::nn::BatchNorm2dImpl*> batch_norms(torch::nn::Module& model) {
-  std::vector<torch::nn::BatchNorm2dImpl*> out;
+std::vector<SyncableBatchNorm2dImpl*> batch_norms(torch::nn::Module& model) {
+  std::vector<SyncableBatchNorm2dImpl*> out;
   for (const auto& m : model.modules(false))
-    if (auto* bn = m->as<torch::nn::BatchNorm2dImpl>()) out.push_back(bn);
+    if (auto* bn = m->as<SyncableBatchNorm2dImpl>()) out.push_back(bn);
   return out;
 }
 

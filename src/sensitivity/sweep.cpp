@@ -11,6 +11,7 @@
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
 #include "util/error.h"
 #include "util/fs.h"
 #include "util/progress.h"
@@ -129,7 +130,10 @@ SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRu
   const std::string configs = join_path(c.out, "configs");
   fs::create_directories(configs);
   const std::string bits_path = join_path(configs, p.dir_name + ".json");
-  write_json_atomic(bits_path, p.bits.to_json());
+  // Data parallel: rank 0 writes, every rank trains (train() runs the job's ranks).
+  Distributed& dist = Distributed::instance({c.train.dist_backend, c.train.dist_timeout}, c.train.device);
+  if (dist.rank() == 0) write_json_atomic(bits_path, p.bits.to_json());
+  dist.barrier("sweep run config");
 
   TrainConfig t = c.train;
   t.out = join_path(join_path(c.out, "runs"), p.dir_name);
@@ -142,7 +146,7 @@ SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRu
   t.split_seed = c.train.split_seed ? c.train.split_seed : c.train.seed;  // one split for all runs
   t.seed = c.train.seed + p.row.repeat;
   const TrainResult res = train(t);
-  if (!c.keep_checkpoints)
+  if (!c.keep_checkpoints && dist.rank() == 0)
     for (const char* f : {"last.pt", "best.pt"}) fs::remove(join_path(t.out, f));
 
   SweepRow r = p.row;
@@ -186,7 +190,16 @@ SweepSummary run_sweep(const SweepConfig& c) {
   const LayerTable table = LayerTable::build(model);
   const BitWidthConfig base = BitWidthConfig::load(c.base, table);
   SQ_CHECK(!base.is_float(), "--base '" << c.base << "': the base of a sweep must be quantized (e.g. int8)");
-  fs::create_directories(c.out);
+  // Under torchrun / srun the QAT runs are data parallel over the job's ranks and rank 0
+  // writes the rows; the evaluation-only methods run on rank 0 alone.
+  Distributed& dist = Distributed::instance({c.train.dist_backend, c.train.dist_timeout}, c.train.device);
+  const bool writer = dist.rank() == 0;
+  if (c.method != SweepMethod::Qat && !writer) {
+    std::fprintf(stderr, "sensitivity (%s): rank %d has nothing to do (this method runs on rank 0)\n",
+                 method_name(c), dist.rank());
+    return SweepSummary{};
+  }
+  if (writer) fs::create_directories(c.out);
   set_threads(c.train.threads);
 
   std::vector<int> layers = c.layers;
@@ -209,7 +222,7 @@ SweepSummary run_sweep(const SweepConfig& c) {
                c.shard_index, c.shard_count, plan.size(), todo, plan.size() - todo, results_path(c.out).c_str());
   const auto t0 = std::chrono::steady_clock::now();
   auto record = [&](const SweepRow& r) {
-    append_sweep_result(c.out, r);
+    if (writer) append_sweep_result(c.out, r);
     ++s.ran;
   };
   if (hessian && todo > 0) {

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "quant/quant_backbone.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -121,6 +122,21 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
     std::lock_guard<std::mutex> lock(gen.mutex());
     gen.set_state(rng);
   }
+}
+
+uint64_t state_fingerprint(MobileURSONet& model, bool scales_only) {
+  uint64_t h = 1469598103934665603ULL;
+  auto mix = [&h](const void* data, size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ULL;
+  };
+  for (const auto& p : model->named_parameters(true)) {
+    if (scales_only && !is_quantizer_state(p.key())) continue;
+    const auto t = p.value().detach().to(torch::kCPU).contiguous();
+    mix(p.key().data(), p.key().size());
+    mix(t.data_ptr(), t.numel() * t.element_size());
+  }
+  return h;
 }
 
 }  // namespace sq

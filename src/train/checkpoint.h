@@ -5,6 +5,7 @@
 // Writes are atomic (temp + rename).
 #pragma once
 
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -36,5 +37,10 @@ LoadedCheckpoint load_checkpoint(const std::string& path);
 CheckpointMeta read_checkpoint_meta(const std::string& path);
 // Restores the optimizer state saved with the checkpoint (error if none was saved).
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer);
+
+// FNV-1a over the bytes of every parameter, in name order (scales_only: the quantizer
+// scales alone). Equal fingerprints: bitwise equal weights, e.g. across the ranks of a
+// data-parallel job, or a rank's state against the checkpoint rank 0 wrote.
+uint64_t state_fingerprint(MobileURSONet& model, bool scales_only = false);
 
 }  // namespace sq

@@ -57,11 +57,21 @@ DistEnv read_dist_env(const EnvLookup& lookup) {
     e.world_size = int_var(lookup, "WORLD_SIZE", 1, 1 << 20, 1);
     e.rank = int_var(lookup, "RANK", 0, e.world_size - 1, 0);
     e.local_rank = int_var(lookup, "LOCAL_RANK", 0, e.world_size - 1, e.rank);
+    e.local_world_size = int_var(lookup, "LOCAL_WORLD_SIZE", 1, e.world_size, e.world_size);
+    const char* agent = lookup("TORCHELASTIC_USE_AGENT_STORE");
+    e.agent_store = agent && std::string(agent) == "True";
+    e.restart_count = int_var(lookup, "TORCHELASTIC_RESTART_COUNT", 0, 1 << 20, 0);
   } else if (slurm) {
     e.launcher = "slurm";
     e.world_size = int_var(lookup, "SLURM_NTASKS", 1, 1 << 20, 1);
     e.rank = int_var(lookup, "SLURM_PROCID", 0, e.world_size - 1, 0);
     e.local_rank = int_var(lookup, "SLURM_LOCALID", 0, e.world_size - 1, 0);
+    if (const char* per_node = lookup("SLURM_NTASKS_PER_NODE")) {
+      // "2" or "2(x3)" (2 tasks on each of 3 nodes) or "2(x3),1": this node's count first.
+      const std::string first = std::string(per_node).substr(0, std::string(per_node).find_first_of("(,"));
+      const char* name = "SLURM_NTASKS_PER_NODE";
+      e.local_world_size = int_var([&](const char*) { return first.c_str(); }, name, 1, e.world_size, 1);
+    }
     const char* nodes = lookup("SLURM_JOB_NODELIST") ? lookup("SLURM_JOB_NODELIST") : lookup("SLURM_NODELIST");
     if (nodes) e.master_addr = first_slurm_host(nodes);
   } else {

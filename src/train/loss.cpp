@@ -8,7 +8,7 @@ namespace sq {
 
 PoseLoss pose_loss(const torch::Tensor& ori_logits, const torch::Tensor& soft_labels,
                    const torch::Tensor& pos_pred, const torch::Tensor& pos_true, double beta,
-                   const torch::Tensor& usable_bins) {
+                   const torch::Tensor& usable_bins, const CrossProcessSum& batch_sum) {
   SQ_CHECK(ori_logits.dim() == 2 && soft_labels.sizes() == ori_logits.sizes(),
            "pose_loss: orientation logits " << ori_logits.sizes() << " and soft labels "
                                             << soft_labels.sizes() << " must both be [B, K]");
@@ -32,6 +32,11 @@ PoseLoss pose_loss(const torch::Tensor& ori_logits, const torch::Tensor& soft_la
     labels = labels.index_select(1, idx);
   }
   const torch::Tensor ce = -(labels * torch::log_softmax(logits, 1)).sum(1).mean();
+  if (batch_sum) {
+    const auto sums = batch_sum(torch::stack({(pos_pred - pos_true).pow(2).sum(), pos_true.pow(2).sum()}));
+    const torch::Tensor pos = (sums[0].clamp_min(1e-30) / sums[1]).sqrt();
+    return {beta * ce + pos, ce, pos};
+  }
   // Frobenius norm over the whole batch; its backward is 0 (not NaN) where P == T.
   const torch::Tensor pos = (pos_pred - pos_true).norm() / pos_true.norm();
   return {beta * ce + pos, ce, pos};

@@ -4,9 +4,14 @@
 //   log_softmax runs over those bins only — the same distribution decode() uses; the
 //   other bins' logits get no gradient and their labels (0 for soft_labels()) are
 //   ignored. Without it the softmax runs over all K bins.
+//   With `batch_sum` (data parallel) the position term's two squared norms are summed
+//   over every process: the term of the global batch, not a mean of per-rank ratios, so
+//   that averaged gradients equal one process's with the global batch.
 #pragma once
 
 #include <torch/types.h>
+
+#include "models/cross_process.h"
 
 namespace sq {
 
@@ -16,6 +21,6 @@ struct PoseLoss {
 
 PoseLoss pose_loss(const torch::Tensor& ori_logits, const torch::Tensor& soft_labels,
                    const torch::Tensor& pos_pred, const torch::Tensor& pos_true, double beta = 1.0,
-                   const torch::Tensor& usable_bins = {});
+                   const torch::Tensor& usable_bins = {}, const CrossProcessSum& batch_sum = {});
 
 }  // namespace sq

@@ -80,6 +80,20 @@ PoseMetrics MetricsAccumulator::result() const {
   return m;
 }
 
+std::vector<double> MetricsAccumulator::sums() const {
+  return {sum_eq_rad_, sum_et_, sum_et_norm_, static_cast<double>(n_)};
+}
+
+MetricsAccumulator MetricsAccumulator::from_sums(const std::vector<double>& s) {
+  SQ_CHECK(s.size() == 4, "metrics: expected 4 sums, got " << s.size());
+  MetricsAccumulator a;
+  a.sum_eq_rad_ = s[0];
+  a.sum_et_ = s[1];
+  a.sum_et_norm_ = s[2];
+  a.n_ = static_cast<int64_t>(std::llround(s[3]));
+  return a;
+}
+
 void write_submission_csv(const std::string& path, const std::vector<Prediction>& rows) {
   std::string out;
   out.reserve(rows.size() * 128);

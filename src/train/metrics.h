@@ -23,6 +23,9 @@ class MetricsAccumulator {
  public:
   void add(const Pose& predicted, const Pose& truth);
   PoseMetrics result() const;
+  // The sums behind result(), to add up accumulators of several processes.
+  std::vector<double> sums() const;
+  static MetricsAccumulator from_sums(const std::vector<double>& sums);
 
  private:
   double sum_eq_rad_ = 0, sum_et_ = 0, sum_et_norm_ = 0;

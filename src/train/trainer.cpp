@@ -13,6 +13,7 @@
 #include "quant/exact_backbone.h"
 #include "quant/quant_backbone.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
 #include "train/loss.h"
 #include "train/quant_diagnostics.h"
 #include "util/error.h"
@@ -43,7 +44,9 @@ nlohmann::json train_config_to_json(const TrainConfig& c) {
           {"ori_smooth", c.ori_smooth},
           {"seed", c.seed},
           {"split_seed", c.split_seed},
-          {"augment", c.augment}};
+          {"augment", c.augment},
+          {"world_size", c.world_size},
+          {"sync_bn", c.sync_bn}};
 }
 
 TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& where) {
@@ -67,6 +70,8 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
     c.seed = j.at("seed").get<uint64_t>();
     c.split_seed = j.value("split_seed", uint64_t{0});
     c.augment = j.at("augment").get<bool>();
+    c.world_size = j.value("world_size", 1);
+    c.sync_bn = j.value("sync_bn", false);
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL(where << ": bad training config: " << e.what());
   }
@@ -110,6 +115,7 @@ void check_config(const TrainConfig& c) {
   SQ_CHECK(c.batch > 0, "--batch " << c.batch << ": must be at least 1");
   SQ_CHECK(c.lr > 0, "--lr " << c.lr << ": must be positive");
   SQ_CHECK(c.model.ori_bins >= 2, "--ori-bins " << c.model.ori_bins << ": must be at least 2");
+  SQ_CHECK(c.dist_timeout >= 1, "--dist-timeout " << c.dist_timeout << ": must be at least 1 second");
   SQ_CHECK(c.calib_steps >= 0, "--calib-steps " << c.calib_steps << ": must be 0 or more");
   parse_calibration(c.calibration);  // validates
   SQ_CHECK(!c.data.empty(), "--data is required");
@@ -231,8 +237,11 @@ bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src
 
 // ---------------------------------------------------------------- evaluation
 
-PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
+namespace {
+
+MetricsAccumulator accumulate_metrics(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
+                                      const torch::Device& device, std::vector<Prediction>* predictions,
+                                      const BackboneFn& backbone) {
   torch::NoGradGuard no_grad;
   model->eval();
   // A quantized model is evaluated by its one exact definition, never by the fake-quant
@@ -255,7 +264,14 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
       if (b.q[i].abs().sum().item<double>() > 0) acc.add(pred, pose_from_row(b.q, b.t, i));
     }
   }
-  return acc.result();
+  return acc;
+}
+
+}  // namespace
+
+PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
+                     const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
+  return accumulate_metrics(model, loader, bins, device, predictions, backbone).result();
 }
 
 int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device,
@@ -318,8 +334,46 @@ std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& chec
 
 // ---------------------------------------------------------------- training
 
+namespace {
+
+// Cores per process when several share a node (torchrun --nproc_per_node, srun tasks).
+int threads_for(const TrainConfig& c, const DistEnv& env) {
+  if (c.threads > 0 || !env.distributed()) return c.threads;
+  return std::max(1, default_threads() / std::max(1, env.local_world_size));
+}
+
+// Rank r validates images r, r + W, r + 2W...: every image once over the job.
+std::vector<Sample> share_of(const std::vector<Sample>& samples, const Distributed& dist) {
+  std::vector<Sample> out;
+  for (size_t i = dist.rank(); i < samples.size(); i += dist.world_size()) out.push_back(samples[i]);
+  return out;
+}
+
+// Averaged gradients keep every rank's parameters bitwise equal; a rank whose are not
+// (a missed step, a different build) stops the job rather than train on silently.
+void check_ranks_agree(MobileURSONet& model, Distributed& dist, const std::string& when) {
+  const uint64_t mine = state_fingerprint(model), scales = state_fingerprint(model, true);
+  auto t = torch::tensor({static_cast<int64_t>(mine)}, torch::kInt64);
+  dist.broadcast({t}, 0, "parameter fingerprint broadcast");
+  const uint64_t rank0 = static_cast<uint64_t>(t.item<int64_t>());
+  std::fprintf(stderr, "data parallel: rank %d after %s: parameters %016llx, quantizer scales %016llx\n", dist.rank(),
+               when.c_str(), static_cast<unsigned long long>(mine), static_cast<unsigned long long>(scales));
+  SQ_CHECK(mine == rank0, "data parallel: after " << when << " rank " << dist.rank()
+                                                  << "'s parameters differ from rank 0's: the ranks diverged");
+}
+
+std::vector<torch::Tensor> model_state(MobileURSONet& model) {
+  std::vector<torch::Tensor> all = model->parameters(true);
+  for (const auto& b : model->buffers(true)) all.push_back(b);
+  return all;
+}
+
+}  // namespace
+
 TrainResult train(const TrainConfig& requested) {
-  set_threads(requested.threads);
+  Distributed& dist = Distributed::instance({requested.dist_backend, requested.dist_timeout}, requested.device);
+  const bool writer = dist.rank() == 0;  // rank 0 alone writes the run directory
+  set_threads(threads_for(requested, dist.env()));
   TrainConfig c = requested;
   const std::string config_path = join_path(c.out, "config.json");
   const std::string split_path = join_path(c.out, "split.json");
@@ -336,23 +390,39 @@ TrainResult train(const TrainConfig& requested) {
     c.workers = requested.workers;
     c.device = requested.device;
     c.stop_after = requested.stop_after;
+    c.dist_backend = requested.dist_backend;
+    c.dist_timeout = requested.dist_timeout;
+    SQ_CHECK(c.world_size == dist.world_size(),
+             "--resume '" << c.out << "': the run was written by " << c.world_size << " process"
+                          << (c.world_size == 1 ? "" : "es") << " (global batch " << c.batch * c.world_size
+                          << "); this job has " << dist.world_size()
+                          << ": relaunch it with the same number of processes");
+  } else {
+    c.world_size = dist.world_size();
   }
   check_config(c);
-  const torch::Device device = parse_device(c.device);
+  // One GPU per process: "cuda" under torchrun / srun means this rank's local GPU.
+  const torch::Device device =
+      parse_device(dist.active() && c.device == "cuda" ? "cuda:" + std::to_string(dist.env().local_rank) : c.device);
 
   const Dataset ds = open_dataset(c.data);
   Split split;
   if (c.resume) {
     split = split_from_json(read_json_file(split_path), ds, split_path);
   } else {
-    prepare_output_dir(c.out, c.force, "run directory");
+    if (writer) prepare_output_dir(c.out, c.force, "run directory");
     split = make_split(ds, c.split_seed ? c.split_seed : c.seed);
-    write_json_atomic(config_path, train_config_to_json(c));
-    write_json_atomic(split_path, split_to_json(split));
+    if (writer) {
+      write_json_atomic(config_path, train_config_to_json(c));
+      write_json_atomic(split_path, split_to_json(split));
+    }
   }
   SQ_CHECK(!split.train.empty() && !split.val.empty(),
            "dataset '" << c.data << "': the split has " << split.train.size() << " training and "
                        << split.val.size() << " validation images; both must be non-empty");
+  SQ_CHECK(split.train.size() >= static_cast<size_t>(c.batch) * dist.world_size(),
+           "dataset '" << c.data << "': " << split.train.size() << " training images are fewer than one global batch ("
+                       << dist.world_size() << " processes x --batch " << c.batch << ")");
 
   torch::manual_seed(c.seed);
   // On --resume the model (bit widths included) comes from last.pt.
@@ -370,6 +440,8 @@ TrainResult train(const TrainConfig& requested) {
     scales_ready = copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits) || scales_ready;
   }
   model->to(device);
+  // DDP's start: every rank holds rank 0's parameters and buffers.
+  dist.broadcast(model_state(model), 0, "parameter broadcast");
 
   auto optimizer_ptr = make_optimizer(model, c);
   torch::optim::SGD& optimizer = *optimizer_ptr;
@@ -390,16 +462,38 @@ TrainResult train(const TrainConfig& requested) {
   train_opts.shuffle = true;
   train_opts.augment = c.augment;
   train_opts.augment_options = c.augment_options;
-  train_opts.drop_last = split.train.size() > static_cast<size_t>(c.batch);
+  train_opts.drop_last = dist.active() || split.train.size() > static_cast<size_t>(c.batch);
+  train_opts.shard = dist.rank();
+  train_opts.shards = dist.world_size();
   DataLoader train_loader(split.train, ds.camera, train_opts);
   DataLoader val_loader(split.val, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
+  DataLoader val_share(share_of(split.val, dist), ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
   if (!scales_ready && c.calib_steps > 0) {
-    DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
+    // Every rank calibrates on the global batches, so the statistics, hence the scales,
+    // are those of one process with the global batch; rank 0's are then broadcast.
+    const int global_batch = c.batch * dist.world_size();
+    DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, global_batch, c.workers, c.seed));
     const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device, parse_calibration(c.calibration));
-    std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
-                 std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
-    check_quantizers(model, val_loader, device, "after calibration", c.out);
+    dist.broadcast(model_state(model), 0, "calibrated scale broadcast");
+    if (writer) {
+      std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
+                   std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
+      check_quantizers(model, val_loader, device, "after calibration", c.out);
+    }
   }
+  // Data parallel: the gradient all-reduce, batch norm over the global batch when asked,
+  // the loss of the global batch, and another dropout stream on each rank.
+  std::unique_ptr<GradientReducer> reducer;
+  CrossProcessSum global_sum;
+  if (dist.active()) {
+    reducer = std::make_unique<GradientReducer>(dist, model->parameters(true));
+    global_sum = [&dist](const torch::Tensor& t) { return dist.differentiable_sum(t); };
+    if (dist.rank() > 0) torch::manual_seed(c.seed + 7919ULL * dist.rank());
+  }
+  // --sync-bn selects the synchronized batch norm's arithmetic in any world: in one process
+  // it is the reference an N-process run reproduces (torch's kernel rounds differently).
+  const CrossProcessSum one_process = [](const torch::Tensor& t) { return t; };
+  if (c.sync_bn) set_batch_norm_sync(*model, global_sum ? global_sum : one_process);
 
   const int last_epoch = c.stop_after > 0 ? std::min(c.epochs, c.stop_after) : c.epochs;
   for (int epoch = start_epoch; epoch < last_epoch; ++epoch) {
@@ -409,45 +503,72 @@ TrainResult train(const TrainConfig& requested) {
 
     model->train();
     train_loader.start_epoch(epoch);
-    Progress progress("epoch " + std::to_string(epoch + 1) + "/" + std::to_string(c.epochs),
-                      train_loader.batches_per_epoch() * c.batch, "img");
+    std::unique_ptr<Progress> progress;
+    if (writer)
+      progress = std::make_unique<Progress>("epoch " + std::to_string(epoch + 1) + "/" + std::to_string(c.epochs),
+                                            train_loader.batches_per_epoch() * c.batch * dist.world_size(), "img");
     double loss_sum = 0;
     int64_t steps = 0;
+    const double wait_before = reducer ? reducer->wait_seconds() : 0.0;
     Batch b;
     while (train_loader.next(b)) {
+      // DDP's broadcast_buffers: rank 0's batch norm statistics (identical with --sync-bn).
+      if (dist.active() && !c.sync_bn) dist.broadcast(model->buffers(true), 0, "buffer broadcast");
       auto [logits, pos] = model->forward(b.images.to(device));
       auto labels = bins.soft_labels(b.q).to(device);
-      PoseLoss loss = pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices());
+      PoseLoss loss =
+          pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices(), global_sum);
       const double v = loss.total.item<double>();
       SQ_CHECK(std::isfinite(v), "training loss is " << v << " at epoch " << epoch + 1 << ", step " << steps + 1
                                                      << " (batch starting with '" << b.filenames.front()
                                                      << "'); lower --lr or check the data");
       optimizer.zero_grad();
       loss.total.backward();
+      if (reducer) reducer->finish();
       optimizer.step();
       loss_sum += v;
       ++steps;
-      char extra[64];
-      std::snprintf(extra, sizeof extra, "loss %.4f", loss_sum / steps);
-      progress.update(b.images.size(0), extra);
+      if (progress) {
+        char extra[64];
+        std::snprintf(extra, sizeof extra, "loss %.4f", loss_sum / steps);
+        progress->update(b.images.size(0) * dist.world_size(), extra);
+      }
     }
+    const double train_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     EpochRecord rec;
     rec.epoch = epoch + 1;
     rec.lr = lr;
-    rec.train_loss = steps ? loss_sum / steps : 0.0;
-    rec.val = evaluate(model, val_loader, bins, device);
+    const auto loss_sums = dist.all_reduce_sum({loss_sum, static_cast<double>(steps)}, "training loss sum");
+    rec.train_loss = loss_sums[1] > 0 ? loss_sums[0] / loss_sums[1] : 0.0;
+    rec.val = MetricsAccumulator::from_sums(
+                  dist.all_reduce_sum(accumulate_metrics(model, val_share, bins, device, nullptr, {}).sums(),
+                                      "validation metric sums"))
+                  .result();
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    char extra[160];
-    std::snprintf(extra, sizeof extra, "loss %.4f | val ESA %.4f e_q %.2f deg e_t %.3f m", rec.train_loss,
-                  rec.val.esa_score, rec.val.e_q_deg, rec.val.e_t_m);
-    progress.finish(extra);
-    check_quantizers(model, val_loader, device, "after epoch " + std::to_string(rec.epoch), c.out);
+    result.images_per_second = train_seconds > 0 ? steps * c.batch * dist.world_size() / train_seconds : 0.0;
+    if (reducer && steps > 0) {
+      result.allreduce_bytes_per_step = reducer->bytes_per_step();
+      result.allreduce_buckets = reducer->buckets();
+      result.allreduce_wait_ms_per_step = 1000.0 * (reducer->wait_seconds() - wait_before) / steps;
+    }
     result.history.push_back(rec);
+    if (dist.active()) check_ranks_agree(model, dist, "epoch " + std::to_string(rec.epoch));
     const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
     if (is_best) {
       result.best_epoch = rec.epoch;
       result.best = rec.val;
     }
+    if (!writer) continue;
+    char extra[160];
+    std::snprintf(extra, sizeof extra, "loss %.4f | val ESA %.4f e_q %.2f deg e_t %.3f m", rec.train_loss,
+                  rec.val.esa_score, rec.val.e_q_deg, rec.val.e_t_m);
+    progress->finish(extra);
+    if (reducer)
+      std::fprintf(stderr, "data parallel: %d ranks, %.1f img/s, %.2f MB of gradients in %d buckets per step, "
+                   "%.1f ms per step waiting for the all-reduce after the backward\n",
+                   dist.world_size(), result.images_per_second, result.allreduce_bytes_per_step / 1e6,
+                   result.allreduce_buckets, result.allreduce_wait_ms_per_step);
+    check_quantizers(model, val_loader, device, "after epoch " + std::to_string(rec.epoch), c.out);
 
     CheckpointMeta meta;
     meta.model = c.model;
@@ -455,11 +576,15 @@ TrainResult train(const TrainConfig& requested) {
     meta.epoch = epoch + 1;
     nlohmann::json history = nlohmann::json::array();
     for (const auto& r : result.history) history.push_back(metrics_record(r));
-    meta.train_state = {{"history", history}, {"best_epoch", result.best_epoch}, {"split_seed", c.split_seed ? c.split_seed : c.seed}};
+    meta.train_state = {{"history", history},
+                        {"best_epoch", result.best_epoch},
+                        {"split_seed", c.split_seed ? c.split_seed : c.seed},
+                        {"world_size", c.world_size}};
     write_metrics_csv(join_path(c.out, "metrics.csv"), result.history);
     save_checkpoint(last_path, model, meta, &optimizer);
     if (is_best) copy_file_atomic(last_path, best_path);
   }
+  dist.barrier("end of training");  // rank 0's last checkpoint is on disk when any rank returns
   return result;
 }
 

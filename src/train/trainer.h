@@ -45,6 +45,14 @@ struct TrainConfig {
   std::string device = "cpu";
   bool resume = false;
   bool force = false;
+  // Data parallel (train/distributed.h), when launched by torchrun or srun: `batch` is
+  // per process, the global batch batch * world_size. world_size is recorded in
+  // config.json; --resume needs the same. sync_bn: batch norm over the global batch
+  // (models/backbone.h SyncableBatchNorm2d; in one process the same arithmetic).
+  int world_size = 1;
+  bool sync_bn = false;
+  std::string dist_backend;  // "" = nccl on CUDA, gloo on the CPU
+  int dist_timeout = 1800;   // seconds a collective may wait before it is an error
   int stop_after = 0;  // stop after this many epochs in total (0 = run to `epochs`); resume later
 };
 
@@ -74,10 +82,18 @@ struct TrainResult {
   std::vector<EpochRecord> history;
   int best_epoch = 0;
   PoseMetrics best;
+  // Data parallel: gradient bytes all-reduced per step, the buckets, and the time a step
+  // waited for them after its backward (communication the backward did not hide).
+  int64_t allreduce_bytes_per_step = 0;
+  int allreduce_buckets = 0;
+  double allreduce_wait_ms_per_step = 0;
+  double images_per_second = 0;  // global training images per second, last epoch
 };
 
 // Runs (or resumes) training into c.out: config.json, split.json, metrics.csv,
-// last.pt, best.pt (by validation ESA score).
+// last.pt, best.pt (by validation ESA score). In a data-parallel job every rank calls it;
+// rank 0 alone writes, each rank trains on its shard of each global batch and validates
+// on its share of the validation set, and the metrics are summed over the ranks.
 TrainResult train(const TrainConfig& c);
 
 // Evaluation without augmentation; `predictions` (optional) receives one pose per image.

@@ -222,7 +222,7 @@ TEST(IntegerGraph, NegativeGammaZeroVarianceAndConstantChannels) {
     torch::NoGradGuard g;
     int layer = 0;
     for (auto& mod : m->modules(false)) {
-      auto* bn = mod->as<torch::nn::BatchNorm2dImpl>();
+      auto* bn = mod->as<sq::SyncableBatchNorm2dImpl>();
       if (!bn) continue;
       bn->running_var[0] = 0;            // zero variance: only eps left
       if (layer % 3 == 0) bn->weight[1] = 0;  // constant channel

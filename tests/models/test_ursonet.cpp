@@ -169,3 +169,38 @@ TEST(ModelConfig, JsonRoundTripAndErrors) {
   EXPECT_THROW(sq::model_config_from_json({{"ori_bins", 1}}, "x"), sq::Error);
   EXPECT_THROW(sq::model_config_from_json(nlohmann::json::array(), "x"), sq::Error);
 }
+
+// The batch norm the backbone is built with: torch's, unless its statistics are summed
+// over processes; with a one-process sum its forward, gradients and running statistics
+// are torch's BatchNorm2d's; in evaluation it is torch's.
+TEST(SyncableBatchNorm, WithAOneProcessSumItIsTorchBatchNorm) {
+  torch::manual_seed(3);
+  const auto opts = torch::nn::BatchNorm2dOptions(5).eps(1e-5).momentum(0.1);
+  sq::SyncableBatchNorm2d s(opts);
+  torch::nn::BatchNorm2d t(opts);
+  {
+    torch::NoGradGuard g;
+    s->weight.uniform_(0.5, 1.5);
+    s->bias.uniform_(-1, 1);
+    t->weight.copy_(s->weight);
+    t->bias.copy_(s->bias);
+  }
+  ASSERT_EQ(sq::set_batch_norm_sync(*s, [](const torch::Tensor& x) { return x; }), 1);
+  const auto x = torch::randn({4, 5, 3, 3}) * 3 + 1;
+  auto xs = x.clone().requires_grad_(), xt = x.clone().requires_grad_();
+  const auto w = torch::randn({4, 5, 3, 3});
+  auto ys = s->forward(xs), yt = t->forward(xt);
+  EXPECT_TRUE(torch::allclose(ys, yt, 1e-4, 1e-5));
+  (ys * w).sum().backward();
+  (yt * w).sum().backward();
+  EXPECT_TRUE(torch::allclose(xs.grad(), xt.grad(), 1e-4, 1e-5));
+  EXPECT_TRUE(torch::allclose(s->weight.grad(), t->weight.grad(), 1e-4, 1e-5));
+  EXPECT_TRUE(torch::allclose(s->running_mean, t->running_mean, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(s->running_var, t->running_var, 1e-5, 1e-6));
+  EXPECT_EQ(s->num_batches_tracked.item<int64_t>(), 1);
+  // Not the identity: the statistics were used (the output is normalized).
+  EXPECT_NEAR(((ys - s->bias.view({1, 5, 1, 1})) / s->weight.view({1, 5, 1, 1})).mean().item<double>(), 0.0, 1e-4);
+  s->eval();
+  t->eval();
+  EXPECT_TRUE(torch::allclose(s->forward(x), t->forward(x), 1e-5, 1e-6));
+}

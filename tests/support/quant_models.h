@@ -56,11 +56,11 @@ inline torch::Tensor blob_images(int batch, const sq::ModelConfig& c, uint64_t s
 inline sq::MobileURSONet trained_like(const sq::BitWidthConfig& bits, const sq::ModelConfig& c) {
   torch::manual_seed(11);
   sq::MobileURSONet m(c, bits);
-  std::vector<torch::nn::BatchNorm2dImpl*> bns;
+  std::vector<sq::SyncableBatchNorm2dImpl*> bns;
   {
     torch::NoGradGuard g;
     for (auto& mod : m->modules(false)) {
-      if (auto* bn = mod->as<torch::nn::BatchNorm2dImpl>()) {
+      if (auto* bn = mod->as<sq::SyncableBatchNorm2dImpl>()) {
         bn->weight.copy_(torch::randn_like(bn->weight) * 0.5 + 0.6);
         bn->bias.copy_(torch::randn_like(bn->bias) * 0.2);
         bn->options.momentum(1.0);  // running statistics := this batch's

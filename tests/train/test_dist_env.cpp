@@ -31,19 +31,28 @@ TEST(DistEnv, TorchrunVariables) {
   EXPECT_EQ(e.rank, 3);
   EXPECT_EQ(e.world_size, 4);
   EXPECT_EQ(e.local_rank, 1);
+  EXPECT_EQ(e.local_world_size, 4);  // no LOCAL_WORLD_SIZE: all on one node
   EXPECT_EQ(e.master_addr, "10.0.0.2");
   EXPECT_EQ(e.master_port, 29511);
+  EXPECT_FALSE(e.agent_store);
+  // Under torchrun's agent the store is the agent's: every rank is its client.
+  const auto agent = sq::read_dist_env(env({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"TORCHELASTIC_USE_AGENT_STORE", "True"},
+                                            {"TORCHELASTIC_RESTART_COUNT", "3"}}));
+  EXPECT_TRUE(agent.agent_store);
+  EXPECT_EQ(agent.restart_count, 3);
 }
 
 TEST(DistEnv, SlurmVariablesWithTheMasterFromTheNodeList) {
   const auto e = sq::read_dist_env(env({{"SLURM_PROCID", "5"},
                                         {"SLURM_NTASKS", "8"},
                                         {"SLURM_LOCALID", "1"},
+                                        {"SLURM_NTASKS_PER_NODE", "2(x4)"},
                                         {"SLURM_JOB_NODELIST", "gpu[007-010,012],cpu1"}}));
   EXPECT_EQ(e.launcher, "slurm");
   EXPECT_EQ(e.rank, 5);
   EXPECT_EQ(e.world_size, 8);
   EXPECT_EQ(e.local_rank, 1);
+  EXPECT_EQ(e.local_world_size, 2);
   EXPECT_EQ(e.master_addr, "gpu007");
   EXPECT_EQ(e.master_port, 29500);
   EXPECT_EQ(sq::first_slurm_host("a,b"), "a");

@@ -127,3 +127,21 @@ TEST(Loss, RejectsMismatchedShapes) {
   }
   EXPECT_THROW(sq::pose_loss(t.logits, t.labels, t.pos_pred.slice(1, 0, 2), t.pos_true.slice(1, 0, 2)), sq::Error);
 }
+
+// Data parallel: the position term from sums over the processes is the global batch's.
+TEST(PoseLoss, PositionTermOfTheGlobalBatchFromCrossProcessSums) {
+  Toy t;
+  auto p1 = t.pos_pred.clone().requires_grad_(), p2 = t.pos_pred.clone().requires_grad_();
+  const auto plain = sq::pose_loss(t.logits, t.labels, p1, t.pos_true);
+  const auto one = sq::pose_loss(t.logits, t.labels, p2, t.pos_true, 1.0, {}, [](const torch::Tensor& x) { return x; });
+  EXPECT_NEAR(plain.position.item<double>(), one.position.item<double>(), 1e-6);
+  plain.total.backward();
+  one.total.backward();
+  EXPECT_TRUE(torch::allclose(p1.grad(), p2.grad(), 1e-5, 1e-6));
+  // Rank 0 of two holds row 0 (||P-T||^2 = 4, ||T||^2 = 30); rank 1 row 1 (25, 25).
+  // Its term is the whole batch's sqrt(29 / 55), not its own 2 / sqrt(30).
+  const auto rank0 = sq::pose_loss(t.logits.slice(0, 0, 1), t.labels.slice(0, 0, 1), t.pos_pred.slice(0, 0, 1),
+                                   t.pos_true.slice(0, 0, 1), 1.0, {},
+                                   [](const torch::Tensor& x) { return x + torch::tensor({25.0f, 25.0f}); });
+  EXPECT_NEAR(rank0.position.item<double>(), std::sqrt(29.0 / 55.0), 1e-6);
+}
