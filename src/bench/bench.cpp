@@ -130,27 +130,24 @@ nlohmann::json run_bench(const BenchConfig& c) {
     });
   }
   if (c.what == "allreduce") {
-    // One step's gradient all-reduce, blocking, in the buckets training uses; run under
-    // torchrun / srun. Bytes are the model's parameters; Gloo's ring moves each rank's
-    // 2 (N - 1) / N of them over the network.
+    // One step's gradient all-reduce by the trainer's GradientReducer (its buckets, launched
+    // from the gradient hooks), after a backward that costs next to nothing; run under
+    // torchrun / srun. Gloo's ring moves 2 (N - 1) / N of the bytes through each rank.
     Distributed& dist = Distributed::instance();
     SQ_CHECK(dist.active(), "bench allreduce: launch it with two or more processes (torchrun or srun)");
     MobileURSONet model(mc, bits);
-    int64_t numel = 0;
-    for (const auto& p : model->parameters()) numel += p.numel();
-    std::vector<torch::Tensor> buckets;
-    constexpr int64_t kBucket = (1 << 20) / 4;  // GradientReducer's 1 MiB, float32
-    for (int64_t done = 0; done < numel; done += kBucket) buckets.push_back(torch::ones({std::min(kBucket, numel - done)}));
+    GradientReducer reducer(dist, model->parameters(true));
     auto j = time_steps(c, [&] {
-      std::vector<std::shared_ptr<Distributed::Pending>> pending;
-      for (auto& b : buckets) pending.push_back(dist.all_reduce_async(b));
-      for (auto& p : pending) dist.wait(*p, "bench all-reduce");
+      torch::Tensor sum = torch::zeros({});
+      for (const auto& p : model->parameters()) sum = sum + p.sum();
+      sum.backward();
+      reducer.finish();
     });
-    const double bytes = 4.0 * numel;
+    const double bytes = static_cast<double>(reducer.bytes_per_step());
     j["world_size"] = dist.world_size();
     j["backend"] = dist.backend();
     j["bytes_per_step"] = bytes;
-    j["buckets"] = buckets.size();
+    j["buckets"] = reducer.buckets();
     j["bus_gb_per_s"] = bytes * 2.0 * (dist.world_size() - 1) / dist.world_size() / j["median_s"].get<double>() / 1e9;
     j.erase("images_per_s");
     return j;

@@ -254,7 +254,7 @@ TEST(DataParallel, StoppedRankTimesOutWithAnErrorNamingIt) {
   const std::string run = tmp("stop");
   fs::remove_all(run);
   const int port = next_port();
-  const std::string args = train_args(run, 4, 30) + " --dist-timeout 4";
+  const std::string args = train_args(run, 4, 30) + " --dist-timeout 5";
   const pid_t r0 = spawn(torchrun_env(0, 2, port), args, tmp("stop_rank0.log"));
   const pid_t r1 = spawn(torchrun_env(1, 2, port), args, tmp("stop_rank1.log"));
   const auto t0 = Clock::now();
