@@ -1,4 +1,5 @@
-// spacequant info: the layer table of Mobile-URSONet's backbone (SPEC section 3).
+// spacequant info: the layer table of Mobile-URSONet's backbone (SPEC section 3), or
+// with --checkpoint what a checkpoint holds (loaded, its weight checksum checked).
 #include <cxxopts.hpp>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -7,6 +8,7 @@
 #include "data/preprocess.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
+#include "train/checkpoint.h"
 #include "util/allocator.h"
 #include "util/error.h"
 
@@ -22,11 +24,24 @@ int info(int argc, char** argv) {
       ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
       ("ori-bins", "orientation bins per axis (N^3 head outputs)",
        cxxopts::value<int>()->default_value("16"))
+      ("checkpoint", "instead: load CKPT (its weight checksum is checked) and print what it holds, as JSON",
+       cxxopts::value<std::string>()->default_value(""))
       ("json", "print JSON instead of a table")
       ("h,help", "show this help");
   const auto args = opts.parse(argc, argv);
   if (args.count("help")) {
     std::cout << opts.help() << "\n";
+    return 0;
+  }
+  if (const std::string ckpt = args["checkpoint"].as<std::string>(); !ckpt.empty()) {
+    LoadedCheckpoint c = load_checkpoint(ckpt);  // errors when the bytes changed after writing
+    nlohmann::json j = {{"checkpoint", ckpt},
+                        {"epoch", c.meta.epoch},
+                        {"model", model_config_to_json(c.meta.model)},
+                        {"quantized", c.model->quantized()},
+                        {"weights_fnv1a", c.meta.weights_checksum},
+                        {"world_size", c.meta.train_state.is_object() ? c.meta.train_state.value("world_size", 1) : 1}};
+    std::cout << j.dump(2) << "\n";
     return 0;
   }
 

@@ -16,12 +16,19 @@ namespace {
 
 constexpr const char* kFormat = "spacequant.checkpoint/1";
 
-nlohmann::json meta_to_json(const CheckpointMeta& m) {
+std::string hex64(uint64_t v) {
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(v));
+  return buf;
+}
+
+nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t checksum) {
   return {{"format", kFormat},
           {"model", model_config_to_json(m.model)},
           {"bits", m.bits},
           {"epoch", m.epoch},
-          {"train_state", m.train_state}};
+          {"train_state", m.train_state},
+          {"weights_fnv1a", hex64(checksum)}};
 }
 
 torch::serialize::InputArchive open_archive(const std::string& path) {
@@ -54,7 +61,24 @@ CheckpointMeta meta_from_archive(torch::serialize::InputArchive& archive, const 
   m.bits = j.value("bits", nlohmann::json());
   m.epoch = j.value("epoch", 0);
   m.train_state = j.value("train_state", nlohmann::json());
+  m.weights_checksum = j.value("weights_fnv1a", "");
   return m;
+}
+
+// Reading a damaged archive can fail anywhere in libtorch's unpickler (TorchScript errors
+// are not c10::Error): every failure becomes an error naming the file.
+template <class F>
+auto reading(const std::string& path, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const Error&) {
+    throw;
+  } catch (const c10::Error& e) {
+    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace()
+                           << ")");
+  } catch (const std::exception& e) {
+    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what() << ")");
+  }
 }
 
 }  // namespace
@@ -67,7 +91,7 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
   archive.write("model", model_archive);
   CheckpointMeta m = meta;
   m.bits = model->bits().to_json();  // the model's own bit widths, whatever the caller passed
-  archive.write("meta", c10::IValue(meta_to_json(m).dump()));
+  archive.write("meta", c10::IValue(meta_to_json(m, state_fingerprint(model, StateSet::Everything)).dump()));
   if (optimizer) {
     torch::serialize::OutputArchive opt_archive;
     optimizer->save(opt_archive);
@@ -89,53 +113,71 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
 }
 
 CheckpointMeta read_checkpoint_meta(const std::string& path) {
-  auto archive = open_archive(path);
-  return meta_from_archive(archive, path);
+  return reading(path, [&] {
+    auto archive = open_archive(path);
+    return meta_from_archive(archive, path);
+  });
 }
 
 LoadedCheckpoint load_checkpoint(const std::string& path) {
-  auto archive = open_archive(path);
-  LoadedCheckpoint out;
-  out.meta = meta_from_archive(archive, path);
-  // The bit widths recorded with the weights rebuild the same (quantized) model.
-  out.model = MobileURSONet(out.meta.model, BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model),
-                                                                      path + ": bits"));
-  torch::serialize::InputArchive model_archive;
-  SQ_CHECK(archive.try_read("model", model_archive), "checkpoint '" << path << "' has no model weights");
-  try {
-    out.model->load(model_archive);
-  } catch (const c10::Error& e) {
-    SQ_FAIL("checkpoint '" << path << "': weights do not match its model config ("
-                           << e.what_without_backtrace() << ")");
-  }
-  return out;
+  return reading(path, [&] {
+    auto archive = open_archive(path);
+    LoadedCheckpoint out;
+    out.meta = meta_from_archive(archive, path);
+    // The bit widths recorded with the weights rebuild the same (quantized) model.
+    out.model = MobileURSONet(
+        out.meta.model, BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));
+    torch::serialize::InputArchive model_archive;
+    SQ_CHECK(archive.try_read("model", model_archive), "checkpoint '" << path << "' has no model weights");
+    try {
+      out.model->load(model_archive);
+    } catch (const c10::Error& e) {
+      SQ_FAIL("checkpoint '" << path << "': weights do not match its model config ("
+                             << e.what_without_backtrace() << ")");
+    }
+    // Checkpoints written before the checksum have none; every later one must match it.
+    if (!out.meta.weights_checksum.empty()) {
+      const std::string actual = hex64(state_fingerprint(out.model, StateSet::Everything));
+      SQ_CHECK(actual == out.meta.weights_checksum,
+               "checkpoint '" << path << "': its weights do not match the checksum recorded when it was written ("
+                              << actual << ", recorded " << out.meta.weights_checksum
+                              << "): the file changed after writing; use another checkpoint or retrain");
+    }
+    return out;
+  });
 }
 
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer) {
-  auto archive = open_archive(path);
-  torch::serialize::InputArchive opt_archive;
-  SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
-  optimizer.load(opt_archive);
-  torch::Tensor rng;
-  if (archive.try_read("torch_rng", rng)) {
-    at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle to the global generator
-    std::lock_guard<std::mutex> lock(gen.mutex());
-    gen.set_state(rng);
-  }
+  reading(path, [&] {
+    auto archive = open_archive(path);
+    torch::serialize::InputArchive opt_archive;
+    SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
+    optimizer.load(opt_archive);
+    torch::Tensor rng;
+    if (archive.try_read("torch_rng", rng)) {
+      at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle to the global generator
+      std::lock_guard<std::mutex> lock(gen.mutex());
+      gen.set_state(rng);
+    }
+  });
 }
 
-uint64_t state_fingerprint(MobileURSONet& model, bool scales_only) {
+uint64_t state_fingerprint(MobileURSONet& model, StateSet which) {
   uint64_t h = 1469598103934665603ULL;
   auto mix = [&h](const void* data, size_t n) {
     const auto* p = static_cast<const unsigned char*>(data);
     for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ULL;
   };
-  for (const auto& p : model->named_parameters(true)) {
-    if (scales_only && !is_quantizer_state(p.key())) continue;
-    const auto t = p.value().detach().to(torch::kCPU).contiguous();
-    mix(p.key().data(), p.key().size());
-    mix(t.data_ptr(), t.numel() * t.element_size());
-  }
+  auto add = [&](const torch::OrderedDict<std::string, torch::Tensor>& tensors) {
+    for (const auto& p : tensors) {
+      if (which == StateSet::QuantizerScales && !is_quantizer_state(p.key())) continue;
+      const auto t = p.value().detach().to(torch::kCPU).contiguous();
+      mix(p.key().data(), p.key().size());
+      mix(t.data_ptr(), t.numel() * t.element_size());
+    }
+  };
+  add(model->named_parameters(true));
+  if (which == StateSet::Everything) add(model->named_buffers(true));
   return h;
 }
 

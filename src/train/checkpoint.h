@@ -22,6 +22,7 @@ struct CheckpointMeta {
   nlohmann::json bits;         // bit-width config JSON; null = Float32
   int epoch = 0;               // epochs completed
   nlohmann::json train_state;  // trainer's own state (schedule, RNG, best metric...)
+  std::string weights_checksum;  // read back: the "weights_fnv1a" written with it ("" if none)
 };
 
 void save_checkpoint(const std::string& path, MobileURSONet& model, const CheckpointMeta& meta,
@@ -38,9 +39,15 @@ CheckpointMeta read_checkpoint_meta(const std::string& path);
 // Restores the optimizer state saved with the checkpoint (error if none was saved).
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer);
 
-// FNV-1a over the bytes of every parameter, in name order (scales_only: the quantizer
-// scales alone). Equal fingerprints: bitwise equal weights, e.g. across the ranks of a
-// data-parallel job, or a rank's state against the checkpoint rank 0 wrote.
-uint64_t state_fingerprint(MobileURSONet& model, bool scales_only = false);
+// FNV-1a over the names and bytes of a model's tensors, in name order. Equal
+// fingerprints: bitwise equal states, e.g. across the ranks of a data-parallel job, or a
+// rank's state against the checkpoint rank 0 wrote.
+//   Parameters       every parameter (weights, batch norm affine, learned scales)
+//   QuantizerScales  the quantizer scales alone
+//   Everything       parameters and buffers: what save_checkpoint records in the meta
+//                    ("weights_fnv1a") and load_checkpoint checks, so a checkpoint whose
+//                    bytes changed after writing is an error, never loaded as valid
+enum class StateSet { Parameters, QuantizerScales, Everything };
+uint64_t state_fingerprint(MobileURSONet& model, StateSet which = StateSet::Parameters);
 
 }  // namespace sq

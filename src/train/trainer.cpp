@@ -352,7 +352,7 @@ std::vector<Sample> share_of(const std::vector<Sample>& samples, const Distribut
 // Averaged gradients keep every rank's parameters bitwise equal; a rank whose are not
 // (a missed step, a different build) stops the job rather than train on silently.
 void check_ranks_agree(MobileURSONet& model, Distributed& dist, const std::string& when) {
-  const uint64_t mine = state_fingerprint(model), scales = state_fingerprint(model, true);
+  const uint64_t mine = state_fingerprint(model), scales = state_fingerprint(model, StateSet::QuantizerScales);
   auto t = torch::tensor({static_cast<int64_t>(mine)}, torch::kInt64);
   dist.broadcast({t}, 0, "parameter fingerprint broadcast");
   const uint64_t rank0 = static_cast<uint64_t>(t.item<int64_t>());
@@ -481,14 +481,12 @@ TrainResult train(const TrainConfig& requested) {
       check_quantizers(model, val_loader, device, "after calibration", c.out);
     }
   }
-  // Data parallel: the gradient all-reduce, batch norm over the global batch when asked,
-  // the loss of the global batch, and another dropout stream on each rank.
+  // Data parallel: the gradient all-reduce and the loss of the global batch.
   std::unique_ptr<GradientReducer> reducer;
   CrossProcessSum global_sum;
   if (dist.active()) {
     reducer = std::make_unique<GradientReducer>(dist, model->parameters(true));
     global_sum = [&dist](const torch::Tensor& t) { return dist.differentiable_sum(t); };
-    if (dist.rank() > 0) torch::manual_seed(c.seed + 7919ULL * dist.rank());
   }
   // --sync-bn selects the synchronized batch norm's arithmetic in any world: in one process
   // it is the reference an N-process run reproduces (torch's kernel rounds differently).
@@ -501,6 +499,9 @@ TrainResult train(const TrainConfig& requested) {
     const double lr = learning_rate_at(c, epoch);
     for (auto& group : optimizer.param_groups()) static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
 
+    // Rank 0 draws dropout from the stream the checkpoint saves; the other ranks from
+    // their own, reseeded each epoch so that a resumed job draws what it would have.
+    if (dist.rank() > 0) torch::manual_seed(c.seed + 7919ULL * dist.rank() + 1000003ULL * epoch);
     model->train();
     train_loader.start_epoch(epoch);
     std::unique_ptr<Progress> progress;

@@ -191,7 +191,7 @@ TEST(DataParallel, QatScalesAreEqualOnBothRanksAndOnlyRankZeroWrites) {
   EXPECT_EQ(p0, p1);
   EXPECT_NE(s0[0], s0[1]);
   auto written = sq::load_checkpoint(run + "/last.pt").model;
-  EXPECT_EQ(hex(sq::state_fingerprint(written, true)), s0.back());
+  EXPECT_EQ(hex(sq::state_fingerprint(written, sq::StateSet::QuantizerScales)), s0.back());
   EXPECT_EQ(hex(sq::state_fingerprint(written)), p0.back());
   EXPECT_THAT(log_of(job, 1), ::testing::Not(::testing::HasSubstr("calibrated")));  // rank 0 reports
 }

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
 #include "train/trainer.h"
@@ -117,4 +118,40 @@ TEST(ConstantPredictor, MeanPositionAndMedoidAttitude) {
   const double eq = (0.2 + 0.0 + 0.3) / 3;
   const double etn = (std::sqrt(2.0) / 10 + std::sqrt(6.0) / std::sqrt(148.0) + std::sqrt(8.0) / std::sqrt(74.0)) / 3;
   EXPECT_NEAR(m.esa_score, eq + etn, 1e-9);
+}
+
+// A checkpoint records a checksum of its weights and buffers; bytes changed after
+// writing are an error naming the file, never a model loaded as if valid.
+TEST(Checkpoint, BytesChangedAfterWritingAreDetected) {
+  const std::string dir = (fs::temp_directory_path() / ("sq_ckpt_corrupt_" + std::to_string(::getpid()))).string();
+  fs::create_directories(dir);
+  sq::ModelConfig mc;
+  mc.width_mult = 0.25;
+  mc.ori_bins = 4;
+  mc.image_h = 48;
+  mc.image_w = 64;
+  torch::manual_seed(7);
+  sq::MobileURSONet model(mc);
+  sq::CheckpointMeta meta;
+  meta.model = mc;
+  const std::string good = dir + "/good.pt";
+  sq::save_checkpoint(good, model, meta);
+  auto loaded = sq::load_checkpoint(good);
+  EXPECT_EQ(loaded.meta.weights_checksum.size(), 16u);
+  EXPECT_EQ(sq::state_fingerprint(loaded.model, sq::StateSet::Everything),
+            sq::state_fingerprint(model, sq::StateSet::Everything));
+  // Flip one byte in the middle of the orientation head's weight (most of the file).
+  std::string bytes = sq::read_text_file(good);
+  int rejected = 0;
+  for (double at : {0.3, 0.5, 0.7, 0.9}) {
+    std::string bad = bytes;
+    bad[static_cast<size_t>(at * bad.size())] ^= 0x10;
+    const std::string path = dir + "/bad.pt";
+    sq::write_file_atomic(path, bad);
+    const std::string msg = sq::test::error_of([&] { sq::load_checkpoint(path); });
+    EXPECT_THAT(msg, ::testing::HasSubstr(path)) << at;
+    rejected += msg.find("do not match the checksum recorded") != std::string::npos ||
+                msg.find("not a readable spacequant checkpoint") != std::string::npos;
+  }
+  EXPECT_EQ(rejected, 4);
 }
