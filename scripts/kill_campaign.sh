@@ -9,6 +9,7 @@
 #   study                    report.md up to its stage times
 # Usage: scripts/kill_campaign.sh [--kills K] [--commands train,qat,sweep,study]
 #                                 [--out DIR] [--bin build/spacequant] [--seed S]
+# K kills land in running processes (a run that ended first is retried, not counted).
 # Prints one line per kill and a summary (also DIR/summary.md); exit 1 if any end state
 # differs or a resume fails.
 set -euo pipefail
@@ -69,7 +70,7 @@ end_state() {
 
 SUMMARY=$OUT/summary.md
 {
-  echo "| command | trials | SIGKILLs delivered | of them during a write | end state identical | differs or failed |"
+  echo "| command | SIGKILLs | of them during a write | end state identical | differs or failed | runs that ended before their kill (not counted) |"
   echo "|---|---|---|---|---|---|"
 } > "$SUMMARY"
 status=0
@@ -84,14 +85,16 @@ for cmd in ${COMMANDS//,/ }; do
   "$BIN" $(fresh "$cmd" "$ref") > "$ref.log" 2>&1 || { echo "kill_campaign: the reference $cmd run failed ($ref.log)" >&2; exit 1; }
   ref_ms=$(( ($(date +%s%N) - t0) / 1000000 ))
   end_state "$cmd" "$ref" > "$ref.state"
-  identical=0 failed=0 in_write=0 missed=0
-  for k in $(seq 1 "$KILLS"); do
+  identical=0 failed=0 in_write=0 missed=0 trials=0 k=0
+  # K delivered kills: a run that ended before its kill does not count (at most 3K trials).
+  while [ $k -lt "$KILLS" ] && [ $trials -lt $((3 * KILLS)) ]; do
+    trials=$((trials + 1))
     run=$OUT/${cmd}_kill
     rm -rf "$run"
     "$BIN" $(fresh "$cmd" "$run") > "$run.log" 2>&1 &
     pid=$!
     moment="random"
-    if [ $((k % 3)) -eq 0 ]; then
+    if [ $(((k + 1) % 3)) -eq 0 ]; then
       # The moment a temporary file of an atomic write exists: kill inside the write.
       deadline=$(( $(date +%s%N) / 1000000 + ref_ms ))
       while kill -0 "$pid" 2> /dev/null && [ $(( $(date +%s%N) / 1000000 )) -lt $deadline ]; do
@@ -105,7 +108,12 @@ for cmd in ${COMMANDS//,/ }; do
     kill -9 "$pid" 2> /dev/null || moment="after-exit"
     wait "$pid" 2> /dev/null || true
     [ "$moment" = write ] && in_write=$((in_write + 1))
-    [ "$moment" = after-exit ] && missed=$((missed + 1))
+    if [ "$moment" = after-exit ]; then
+      missed=$((missed + 1))
+      ref_ms=$((ref_ms * 4 / 5))  # the reference ran slower than this run: aim earlier
+      continue
+    fi
+    k=$((k + 1))
     if "$BIN" $(resume "$cmd" "$run") > "$run.resume.log" 2>&1 && end_state "$cmd" "$run" > "$run.state" 2> /dev/null &&
        cmp -s "$ref.state" "$run.state"; then
       identical=$((identical + 1)); verdict="identical"
@@ -116,7 +124,8 @@ for cmd in ${COMMANDS//,/ }; do
     fi
     echo "kill_campaign: $cmd kill $k/$KILLS ($moment): $verdict"
   done
-  echo "| $cmd | $KILLS | $((KILLS - missed)) | $in_write | $identical | $failed |" >> "$SUMMARY"
+  [ $k -eq "$KILLS" ] || { echo "kill_campaign: $cmd: only $k of $KILLS kills landed in $trials trials" >&2; status=1; }
+  echo "| $cmd | $k | $in_write | $identical | $failed | $missed |" >> "$SUMMARY"
 done
 cat "$SUMMARY"
 echo "kill_campaign: summary in $SUMMARY"

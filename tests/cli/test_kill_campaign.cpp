@@ -19,10 +19,10 @@ TEST(KillCampaign, KilledTrainingResumesToTheUninterruptedEndState) {
   const auto r = sq::test::run_shell(std::string(SPACEQUANT_SOURCE_DIR) + "/scripts/kill_campaign.sh --kills 3 " +
                                      "--commands train --seed 7 --out " + out + " --bin " + SPACEQUANT_CLI_PATH);
   ASSERT_EQ(r.rc, 0) << r.output;
-  // Three trials, at least two of them real kills, all identical to the uninterrupted
-  // run. The third waits for a checkpoint write to kill inside it (it usually does; on a
-  // loaded machine the few-millisecond write can be missed, so it is not asserted).
-  EXPECT_THAT(r.output, ::testing::ContainsRegex("\\| train \\| 3 \\| [23] \\| [01] \\| 3 \\| 0 \\|"));
+  // Three kills, all resumed to the uninterrupted end state. The third waits for a
+  // checkpoint write to kill inside it (a few milliseconds: on a loaded machine it can be
+  // missed, so that count is not asserted).
+  EXPECT_THAT(r.output, ::testing::ContainsRegex("\\| train \\| 3 \\| [01] \\| 3 \\| 0 \\| [0-9]+ \\|"));
   // Not vacuous: the reference's state holds a checksum, and the runs trained.
   const std::string state = sq::read_text_file(out + "/train_reference.state");
   EXPECT_THAT(state, ::testing::ContainsRegex("\"weights_fnv1a\": \"[0-9a-f]{16}\""));
