@@ -147,4 +147,24 @@ QuantReport inspect_quantization(MobileURSONet& model, DataLoader& loader, int m
   return rep;
 }
 
+void check_trainable_state(MobileURSONet& model, const std::string& when, const std::string& keeps) {
+  torch::NoGradGuard g;
+  constexpr double kScaleFloor = 1e-12;  // the quantizers' clamp
+  for (const auto& p : model->named_parameters(true)) {
+    const auto& t = p.value();
+    SQ_CHECK(torch::isfinite(t).all().item<bool>(),
+             when << ": parameter '" << p.key() << "' holds NaN or Inf; '" << keeps
+                  << "' keeps the state before it (lower --lr, or check the data)");
+    if (!is_quantizer_state(p.key())) continue;
+    const double lowest = t.min().item<double>();
+    if (t.dim() == 0)
+      SQ_CHECK(lowest > kScaleFloor, when << ": activation quantizer scale '" << p.key() << "' = " << lowest
+                                          << " reached its floor " << kScaleFloor << " (every code would be 0); '"
+                                          << keeps << "' keeps the state before it (lower --lr)");
+    else
+      SQ_CHECK(lowest >= 0, when << ": weight quantizer scale '" << p.key() << "' has a negative channel (" << lowest
+                                 << "); '" << keeps << "' keeps the state before it (lower --lr)");
+  }
+}
+
 }  // namespace sq

@@ -49,6 +49,12 @@ struct QuantReport {
 };
 nlohmann::json quant_report_to_json(const QuantReport& r);
 
+// Never a silently broken checkpoint: errors (naming `when`, the tensor and `keeps`,
+// the checkpoint that stays as it was) when a parameter holds NaN or Inf, or a learned
+// activation scale reached its floor (the quantizer then emits code 0 only) or a learned
+// weight scale went negative. The trainer calls it before it writes a checkpoint.
+void check_trainable_state(MobileURSONet& model, const std::string& when, const std::string& keeps);
+
 // Over the loader's first `max_batches` batches (0 = all), eval mode.
 QuantReport inspect_quantization(MobileURSONet& model, DataLoader& loader, int max_batches, const torch::Device& device);
 

@@ -554,6 +554,7 @@ TrainResult train(const TrainConfig& requested) {
     }
     result.history.push_back(rec);
     if (dist.active()) check_ranks_agree(model, dist, "epoch " + std::to_string(rec.epoch));
+    check_trainable_state(model, "after epoch " + std::to_string(rec.epoch), last_path);
     const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
     if (is_best) {
       result.best_epoch = rec.epoch;

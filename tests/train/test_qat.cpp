@@ -229,3 +229,32 @@ TEST(QuantDiagnostics, HealthyModelPassesAForcedDeadQuantizerIsFlagged) {
   EXPECT_EQ(ok.rc, 0) << ok.output;
   EXPECT_THAT(ok.output, ::testing::HasSubstr("no dead quantizer"));
 }
+
+// Before a checkpoint is written: a healthy quantized model passes; a NaN weight and an
+// activation scale at its floor are each an error naming the tensor and the checkpoint
+// that is kept.
+TEST(QuantDiagnostics, BrokenStateIsAnErrorBeforeAnyCheckpoint) {
+  sq::ModelConfig mc;
+  mc.width_mult = 0.25;
+  mc.ori_bins = 4;
+  mc.image_h = 48;
+  mc.image_w = 64;
+  const auto bits = sq::BitWidthConfig::load("paper", sq::LayerTable::build(mc));
+  auto fresh = [&] { return sq::MobileURSONet(mc, bits); };
+  auto model = fresh();
+  sq::check_trainable_state(model, "after epoch 3", "RUN/last.pt");  // healthy: no error
+  torch::NoGradGuard g;
+  auto params = model->named_parameters(true);
+  params["features.5.conv.1.0.weight"].view(-1)[7] = std::nan("");
+  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, "after epoch 3", "RUN/last.pt"); }),
+              ::testing::AllOf(::testing::HasSubstr("after epoch 3: parameter 'features.5.conv.1.0.weight' holds NaN"),
+                               ::testing::HasSubstr("'RUN/last.pt' keeps the state before it")));
+  model = fresh();
+  std::string act_scale;
+  for (const auto& p : model->named_parameters(true))
+    if (sq::is_quantizer_state(p.key()) && p.value().dim() == 0 && act_scale.empty()) act_scale = p.key();
+  ASSERT_FALSE(act_scale.empty());
+  model->named_parameters(true)[act_scale].fill_(0.0);
+  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, "after epoch 1", "RUN/last.pt"); }),
+              ::testing::HasSubstr("activation quantizer scale '" + act_scale + "' = 0 reached its floor"));
+}
