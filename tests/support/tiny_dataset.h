@@ -34,15 +34,22 @@ inline std::string tiny_dataset() {
   return dir;
 }
 
-// Real architecture at width 0.25, 48x64 input, 4 orientation bins, one thread.
+// The real architecture at width 0.25, 48x64 input, 4 orientation bins.
+inline ModelConfig tiny_model_config() {
+  ModelConfig m;
+  m.width_mult = 0.25;
+  m.ori_bins = 4;
+  m.image_h = 48;
+  m.image_w = 64;
+  return m;
+}
+
+// tiny_model_config(), one thread.
 inline TrainConfig tiny_config(const std::string& out) {
   TrainConfig c;
   c.data = tiny_dataset();
   c.out = out;
-  c.model.width_mult = 0.25;
-  c.model.ori_bins = 4;
-  c.model.image_h = 48;
-  c.model.image_w = 64;
+  c.model = tiny_model_config();
   c.batch = 8;
   c.threads = 1;  // bit-identical reruns
   c.force = true;

@@ -234,11 +234,7 @@ TEST(QuantDiagnostics, HealthyModelPassesAForcedDeadQuantizerIsFlagged) {
 // activation scale at its floor are each an error naming the tensor and the checkpoint
 // that is kept.
 TEST(QuantDiagnostics, BrokenStateIsAnErrorBeforeAnyCheckpoint) {
-  sq::ModelConfig mc;
-  mc.width_mult = 0.25;
-  mc.ori_bins = 4;
-  mc.image_h = 48;
-  mc.image_w = 64;
+  const sq::ModelConfig mc = sq::test::tiny_model_config();
   const auto bits = sq::BitWidthConfig::load("paper", sq::LayerTable::build(mc));
   auto fresh = [&] { return sq::MobileURSONet(mc, bits); };
   auto model = fresh();

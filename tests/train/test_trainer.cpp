@@ -125,11 +125,7 @@ TEST(ConstantPredictor, MeanPositionAndMedoidAttitude) {
 TEST(Checkpoint, BytesChangedAfterWritingAreDetected) {
   const std::string dir = (fs::temp_directory_path() / ("sq_ckpt_corrupt_" + std::to_string(::getpid()))).string();
   fs::create_directories(dir);
-  sq::ModelConfig mc;
-  mc.width_mult = 0.25;
-  mc.ori_bins = 4;
-  mc.image_h = 48;
-  mc.image_w = 64;
+  const sq::ModelConfig mc = sq::test::tiny_model_config();
   torch::manual_seed(7);
   sq::MobileURSONet model(mc);
   sq::CheckpointMeta meta;
