@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <unistd.h>
 
 #include "support/test_support.h"
 #include "util/fs.h"
@@ -79,4 +80,19 @@ TEST(CliErrors, BadImageSizeNamesValue) {
   auto r = run_cli("train --data x --out " + tmp("sq_cli_size_run") + " --image-size 240by240 --force");
   EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("240by240"));
+}
+
+// Data-parallel flags and launch variables are checked even in one process.
+TEST(CliErrors, BadDataParallelFlagsAndVariablesAreNamed) {
+  const std::string out = tmp("sq_dp_flags_" + std::to_string(::getpid()));
+  auto r = run_cli("train --data nowhere --out " + out + " --dist-backend mpi");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("--dist-backend 'mpi': allowed: gloo, nccl"));
+  r = run_cli("train --data nowhere --out " + out + " --dist-timeout 0");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("--dist-timeout 0: must be at least 1 second"));
+  r = sq::test::run_shell("RANK=2 WORLD_SIZE=2 " + std::string(SPACEQUANT_CLI_PATH) + " train --data nowhere --out " + out);
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("RANK='2' is not an integer in 0..1"));
+  EXPECT_FALSE(fs::exists(out));
 }
