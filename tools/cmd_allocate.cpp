@@ -65,12 +65,14 @@ int allocate(int argc, char** argv) {
   const std::string src = r["sensitivity"].as<std::string>();
   SQ_CHECK(file_exists(results_path(src)), "--sensitivity: '" << results_path(src) << "' does not exist");
   double noise = 0;
-  const auto costs = layer_costs(read_sweep_results(src), table, method, &noise);
+  const auto rows = read_sweep_results(src);
+  SQ_CHECK(!rows.empty(), "--sensitivity: '" << results_path(src) << "' holds no sweep rows");
+  const auto costs = layer_costs(rows, table, method, &noise);
   const auto missing = unmeasured_layers(costs);
   if (!missing.empty()) {
     std::string list;
     for (int i : missing) list += (list.empty() ? "" : ",") + std::to_string(i);
-    SQ_CHECK(r.count("allow-partial"), "the sweep has no " << sweep_method_name(method) << " weight probe for layers " << list
+    SQ_CHECK(r.count("allow-partial"), "'" << results_path(src) << "': the sweep has no " << sweep_method_name(method) << " weight probe for layers " << list
                                            << "; run them (sensitivity run --method " << sweep_method_name(method)
                                            << " --layers ...) or pass --allow-partial");
   }

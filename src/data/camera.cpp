@@ -1,5 +1,7 @@
 #include "data/camera.h"
 
+#include <cmath>
+
 #include <nlohmann/json.hpp>
 
 #include "util/error.h"
@@ -38,6 +40,7 @@ Camera camera_from_json(const nlohmann::json& j, const std::string& where) {
                                     << "' is missing (need Nu, Nv, fx, fy, ccx, ccy)");
     SQ_CHECK(j[key].is_number(), where << ": camera key '" << key << "' must be a number");
     out = j[key].get<double>();
+    SQ_CHECK(std::isfinite(out), where << ": camera key '" << key << "' is not finite");
   };
   double nu, nv;
   num("Nu", nu);
@@ -46,12 +49,19 @@ Camera camera_from_json(const nlohmann::json& j, const std::string& where) {
   num("fy", c.fy);
   num("ccx", c.cx);
   num("ccy", c.cy);
+  SQ_CHECK(nu >= 1 && nv >= 1 && nu <= 65535 && nv <= 65535 && nu == std::floor(nu) && nv == std::floor(nv),
+           where << ": camera Nu, Nv must be whole pixel counts in 1..65535, got " << nu << " x " << nv);
   c.width = static_cast<int>(nu);
   c.height = static_cast<int>(nv);
-  SQ_CHECK(c.width > 0 && c.height > 0 && c.fx > 0 && c.fy > 0,
-           where << ": camera Nu, Nv, fx, fy must be positive");
+  SQ_CHECK(c.fx > 0 && c.fy > 0, where << ": camera fx, fy must be positive");
   if (j.contains("distCoeffs")) {
-    for (const auto& v : j["distCoeffs"]) c.dist.push_back(v.get<double>());
+    const auto& d = j["distCoeffs"];
+    SQ_CHECK(d.is_array() && d.size() <= 14, where << ": camera key 'distCoeffs' must be an array of at most 14 numbers");
+    for (const auto& v : d) {
+      SQ_CHECK(v.is_number() && std::isfinite(v.get<double>()),
+               where << ": camera key 'distCoeffs' holds " << v.dump() << ", not a finite number");
+      c.dist.push_back(v.get<double>());
+    }
   }
   return c;
 }

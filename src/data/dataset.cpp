@@ -58,6 +58,7 @@ std::vector<Sample> read_label_file(const std::string& json_path, const std::str
                                    << j.type_name());
   std::vector<Sample> out;
   out.reserve(j.size());
+  std::unordered_map<std::string, size_t> seen;  // filename -> entry
   for (size_t i = 0; i < j.size(); ++i) {
     const auto& e = j[i];
     std::string where = json_path + ": entry " + std::to_string(i);
@@ -67,8 +68,15 @@ std::vector<Sample> read_label_file(const std::string& json_path, const std::str
              where << ": key 'filename' must be a non-empty string");
     Sample s;
     s.filename = e["filename"].get<std::string>();
-    s.image_path = join_path(images_dir, s.filename);
     where += " ('" + s.filename + "')";
+    // A file name is a path inside the images folder: never absolute, never through "..".
+    const fs::path name(s.filename);
+    SQ_CHECK(name.is_relative() && std::none_of(name.begin(), name.end(), [](const fs::path& c) { return c == ".."; }),
+             where << ": key 'filename' leaves the images folder '" << images_dir
+                   << "' (allowed: a relative path without '..')");
+    SQ_CHECK(seen.emplace(s.filename, i).second,
+             where << ": key 'filename' repeats entry " << seen[s.filename] << "; every image is listed once");
+    s.image_path = join_path(images_dir, s.filename);
 
     const char* qkey = nullptr;
     for (const char* k : kQuatKeys)
@@ -82,6 +90,12 @@ std::vector<Sample> read_label_file(const std::string& json_path, const std::str
       const auto r = read_numbers<3>(e, kPosKey, where);
       Eigen::Quaterniond quat = quat_from_wxyz(q);
       SQ_CHECK(quat.norm() > 1e-6, where << ": key '" << qkey << "' is a zero quaternion");
+      // Labels are unit quaternions to float precision; anything further off is not a
+      // rotation someone wrote down (e.g. a swapped field), so it is refused, not normalized.
+      SQ_CHECK(std::abs(quat.norm() - 1) <= 1e-3,
+               where << ": key '" << qkey << "' has norm " << quat.norm() << ", not a unit quaternion (allowed: |q| = 1 +- 1e-3)");
+      SQ_CHECK(r[2] > 0, where << ": key '" << kPosKey << "' has z = " << r[2]
+                               << ": the target must lie in front of the camera (z > 0)");
       s.pose.q = quat.normalized();
       s.pose.t = Eigen::Vector3d(r[0], r[1], r[2]);
       s.has_label = true;

@@ -47,6 +47,7 @@ struct Result {
 struct DataLoader::Impl {
   std::vector<Sample> samples;
   Camera camera;  // at the network input size
+  ImageSize camera_image;  // the camera's own image size: every file must have it
   LoaderOptions opt;
 
   // State of the current epoch. `order` and `epoch` are written only while no worker runs.
@@ -135,7 +136,7 @@ struct DataLoader::Impl {
       if (stop) return out;
       const size_t idx = order[begin + k];
       const Sample& s = samples[idx];
-      cv::Mat g = load_gray(s.image_path, opt.image_size);  // errors name the path
+      cv::Mat g = load_gray(s.image_path, opt.image_size, camera_image);  // errors name the path
       Pose pose = s.pose;
       if (opt.augment) {
         try {
@@ -179,6 +180,7 @@ DataLoader::DataLoader(std::vector<Sample> samples, Camera camera, LoaderOptions
   SQ_CHECK(options.shards == 1 || options.drop_last, "a sharded loader must drop the last partial global batch");
   impl_->samples = std::move(samples);
   impl_->camera = camera.resized(options.image_size.w, options.image_size.h);
+  impl_->camera_image = ImageSize{camera.height, camera.width};
   impl_->opt = options;
 }
 

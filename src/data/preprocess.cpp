@@ -75,7 +75,7 @@ std::vector<uchar> read_bytes(const std::string& path) {
 
 }  // namespace
 
-cv::Mat load_gray(const std::string& path, ImageSize size) {
+cv::Mat load_gray(const std::string& path, ImageSize size, std::optional<ImageSize> camera) {
   SQ_CHECK(size.h > 0 && size.w > 0, "load_gray('" << path << "'): target size must be positive");
   const std::vector<uchar> buf = read_bytes(path);
   int flags = cv::IMREAD_GRAYSCALE;
@@ -94,6 +94,13 @@ cv::Mat load_gray(const std::string& path, ImageSize size) {
   if (flags != cv::IMREAD_GRAYSCALE && !img.empty() && (img.cols < size.w || img.rows < size.h))
     img = cv::imdecode(buf, cv::IMREAD_GRAYSCALE);  // a decoder that rounded down: decode in full
   SQ_CHECK(!img.empty(), "cannot decode image '" << path << "' (not a JPEG/PNG/... file OpenCV can read)");
+  if (camera) {
+    // Intrinsics (and so poses and augmentation) hold for the camera's image size only.
+    if (flags == cv::IMREAD_GRAYSCALE) w = img.cols, h = img.rows;
+    SQ_CHECK(w == camera->w && h == camera->h,
+             "image '" << path << "' is " << w << "x" << h << " pixels; the dataset's camera.json says " << camera->w
+                       << "x" << camera->h << " (Nu x Nv): every image must have the camera's size");
+  }
   if (img.depth() != CV_8U) {
     cv::Mat tmp;
     img.convertTo(tmp, CV_8U, img.depth() == CV_16U ? 1.0 / 257.0 : 1.0);

@@ -1,11 +1,14 @@
 #include "export/int_format.h"
 
 #include <algorithm>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "export/npy.h"
+#include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/json_number.h"
 
 namespace sq {
 
@@ -19,12 +22,16 @@ class ArrayWriter {
   // Writes `name`.npy and returns the file name graph.json refers to.
   std::string operator()(const std::string& name, const NpyArray& a) const {
     const std::string file = name + ".npy";
-    write_file_atomic(join_path(dir_, file), npy_serialize(a));
+    const std::string bytes = npy_serialize(a);
+    write_file_atomic(join_path(dir_, file), bytes);
+    checksums_[file] = fnv1a_hex(bytes);
     return file;
   }
+  const std::map<std::string, std::string>& checksums() const { return checksums_; }
 
  private:
   std::string dir_;
+  mutable std::map<std::string, std::string> checksums_;  // file -> FNV-1a of its bytes
 };
 
 json linear_json(const std::string& name, const LinearSpec& l, const ArrayWriter& write) {
@@ -83,20 +90,52 @@ json node_json(const ExportGraph& g, const Node& n, const ArrayWriter& write) {
 // Field access for read_int_graph: errors name the file and the key.
 struct Reader {
   std::string dir, file;
+  const json* array_checksums;  // graph.json's "arrays_fnv1a"
   const json& at(const json& j, const std::string& key, const std::string& where) const {
     SQ_CHECK(j.is_object() && j.contains(key), "'" << file << "': " << where << " has no key '" << key << "'");
     return j[key];
   }
   template <class T>
   T get(const json& j, const std::string& key, const std::string& where) const {
-    try {
-      return at(j, key, where).get<T>();
-    } catch (const json::exception& e) {
-      SQ_FAIL("'" << file << "': " << where << " key '" << key << "' has the wrong type: " << e.what());
+    const json& v = at(j, key, where);
+    const std::string what = "'" + file + "': " + where + " key '" + key + "'";
+    if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>) {
+      return json_number<T>(v, what);
+    } else if constexpr (std::is_same_v<T, std::vector<int64_t>>) {
+      SQ_CHECK(v.is_array(), what << " must be an array of integers");
+      std::vector<int64_t> out;
+      for (const json& x : v) out.push_back(json_number<int64_t>(x, what));
+      return out;
+    } else {
+      try {
+        return v.get<T>();
+      } catch (const json::exception& e) {
+        SQ_FAIL(what << " has the wrong type: " << e.what());
+      }
     }
   }
+  // The array file `key` names: a plain file name inside the graph's folder whose bytes
+  // match the checksum graph.json recorded for it.
+  NpyArray read(const json& j, const std::string& key, const std::string& where) const {
+    const std::string name = get<std::string>(j, key, where);
+    SQ_CHECK(!name.empty() && name.find('/') == std::string::npos && name.find('\\') == std::string::npos &&
+                 name != "." && name != "..",
+             "'" << file << "': " << where << " '" << key << "' is '" << name
+                 << "': array files are plain file names inside the graph's folder");
+    const std::string path = join_path(dir, name);
+    auto sum = array_checksums->find(name);
+    SQ_CHECK(array_checksums->is_object() && sum != array_checksums->end() && sum->is_string(),
+             "'" << file << "': " << where << " '" << key << "': no checksum recorded for '" << name << "'");
+    SQ_CHECK(file_exists(path), "'" << file << "': " << where << " '" << key << "': array file '" << path
+                                    << "' does not exist");
+    const std::string bytes = read_text_file(path);
+    SQ_CHECK(fnv1a_hex(bytes) == sum->get<std::string>(),
+             "'" << path << "': its bytes do not match the checksum recorded in graph.json (" << fnv1a_hex(bytes)
+                 << ", recorded " << sum->get<std::string>() << "): the file changed after export; export again");
+    return parse_npy(bytes, path);
+  }
   NpyArray array(const json& j, const std::string& key, const std::string& where, size_t numel) const {
-    const NpyArray a = read_npy(join_path(dir, get<std::string>(j, key, where)));
+    const NpyArray a = read(j, key, where);
     SQ_CHECK(a.numel() == static_cast<int64_t>(numel),
              "'" << file << "': " << where << " '" << key << "' has " << a.numel() << " values, expected " << numel);
     return a;
@@ -129,7 +168,7 @@ void write_int_graph(const ExportGraph& g, const std::string& dir) {
   }
   json nodes = json::array();
   for (const Node& n : g.nodes) nodes.push_back(node_json(g, n, write));
-  const json j = {{"format", kIntGraphFormat},
+  json j = {{"format", kIntGraphFormat},
                   {"input", g.input},
                   {"output", g.output},
                   {"output_scale", g.value(g.output).scale},
@@ -139,14 +178,28 @@ void write_int_graph(const ExportGraph& g, const std::string& dir) {
                    {{"pool", "GlobalAveragePool"},
                     {"pos", linear_json("heads.pos", g.heads.pos, write)},
                     {"ori", linear_json("heads.ori", g.heads.ori, write)}}}};
+  j["arrays_fnv1a"] = write.checksums();
+  j["fnv1a"] = int_graph_checksum(j);
   write_json_atomic(join_path(dir, "graph.json"), j);
 }
 
+std::string int_graph_checksum(nlohmann::json graph) {
+  if (graph.is_object()) graph.erase("fnv1a");
+  return fnv1a_hex(graph.dump());
+}
+
 ExportGraph read_int_graph(const std::string& dir) {
-  Reader r{dir, join_path(dir, "graph.json")};
-  const json j = read_json_file(r.file);
+  const std::string file = join_path(dir, "graph.json");
+  const json j = read_json_file(file);
+  Reader r{dir, file, nullptr};
   const std::string format = r.get<std::string>(j, "format", "the graph");
   SQ_CHECK(format == kIntGraphFormat, "'" << r.file << "': format '" << format << "' is not " << kIntGraphFormat);
+  // Integrity first: nothing of a graph whose bytes changed after export is used.
+  const std::string recorded = r.get<std::string>(j, "fnv1a", "the graph");
+  SQ_CHECK(recorded == int_graph_checksum(j),
+           "'" << r.file << "': its contents do not match the checksum recorded when it was exported ("
+               << int_graph_checksum(j) << ", recorded " << recorded << "): the file changed after export; export again");
+  r.array_checksums = &r.at(j, "arrays_fnv1a", "the graph");
   ExportGraph g;
   g.input = r.get<std::string>(j, "input", "the graph");
   g.output = r.get<std::string>(j, "output", "the graph");
@@ -197,7 +250,7 @@ ExportGraph read_int_graph(const std::string& dir) {
         const int64_t channels = out.shape.at(0);
         t.out_type = IntType::parse(r.get<std::string>(jn, "out_datatype", where));
         t.thresholds.out_offset = r.get<int64_t>(jn, "out_bias", where);
-        const NpyArray th = read_npy(join_path(dir, r.get<std::string>(jn, "thresholds", where)));
+        const NpyArray th = r.read(jn, "thresholds", where);
         SQ_CHECK(th.shape.size() == 2 && th.shape[0] == channels,
                  "'" << r.file << "': " << where << " thresholds must be [" << channels << ", levels]");
         const auto flat = npy_as_int64(th);

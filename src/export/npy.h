@@ -12,6 +12,7 @@ struct NpyArray {
   std::string descr;  // "<i8", "|i1", "|u1", "<f4", "<f8"
   std::vector<int64_t> shape;
   std::string bytes;  // raw data, C order
+  std::string source = "npy";  // the file it was read from, for errors
   int64_t numel() const;
 };
 
@@ -24,6 +25,8 @@ NpyArray npy_float64(const std::vector<double>& v, std::vector<int64_t> shape);
 std::string npy_serialize(const NpyArray& a);
 // Reads an .npy file; errors name the file and what is wrong with it.
 NpyArray read_npy(const std::string& path);
+// The same from the file's bytes (`path` names it in errors).
+NpyArray parse_npy(const std::string& bytes, const std::string& path);
 
 // The values of an array as int64 / float64 (any of the descrs above).
 std::vector<int64_t> npy_as_int64(const NpyArray& a);

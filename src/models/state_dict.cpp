@@ -15,6 +15,7 @@
 #include <unordered_map>
 
 #include "util/error.h"
+#include "util/zip_bounds.h"
 
 namespace sq {
 
@@ -35,7 +36,7 @@ struct PyValue {
   torch::Tensor tensor;                           // Tensor; Storage: flat data
 };
 
-PyPtr make(PyValue::Kind k) {
+PyPtr make_value(PyValue::Kind k) {
   auto v = std::make_shared<PyValue>();
   v->kind = k;
   return v;
@@ -45,6 +46,10 @@ const char* kind_name(PyValue::Kind k) {
   static const char* names[] = {"None", "bool",   "int",    "float",   "str",    "bytes", "tuple",
                                 "list", "dict",   "global", "tensor",  "storage", "object"};
   return names[k];
+}
+
+std::string key_text(const PyPtr& k) {
+  return k->kind == PyValue::Str || k->kind == PyValue::Bytes ? k->s : std::string("<") + kind_name(k->kind) + ">";
 }
 
 struct StorageType {
@@ -59,11 +64,37 @@ constexpr StorageType kStorageTypes[] = {
     {"torch.ByteStorage", c10::kByte},     {"torch.BoolStorage", c10::kBool},
 };
 
+// The globals a state dict needs (what torch.load(weights_only=True) allows for one);
+// every other global is refused, so no pickle can name code to run. The storage
+// classes appear inside persistent ids.
+bool allowed_global(const std::string& name) {
+  static const char* const allowed[] = {
+      "collections.OrderedDict",           "torch._utils._rebuild_tensor",
+      "torch._utils._rebuild_tensor_v2",   "torch._utils._rebuild_parameter",
+      "torch._utils._rebuild_parameter_with_state"};
+  for (const char* a : allowed)
+    if (name == a) return true;
+  for (const auto& t : kStorageTypes)
+    if (name == t.name) return true;
+  return false;
+}
+
+// A pickle interpreter for the opcodes torch.save emits; every other opcode is refused.
+// Memory stays bounded by the input: strings and storages are checked against the
+// bytes actually present before anything is allocated for them, and values live in a
+// registry that unlinks them at the end (deep nesting or a cycle built through the memo
+// can neither overflow the stack on destruction nor leak).
 class Unpickler {
  public:
   Unpickler(const std::string& file, const uint8_t* data, size_t size,
             caffe2::serialize::PyTorchStreamReader& reader)
       : file_(file), p_(data), end_(data + size), begin_(data), reader_(reader) {}
+  ~Unpickler() {
+    for (auto& v : all_) {
+      v->items.clear();
+      v->entries.clear();
+    }
+  }
 
   PyPtr run() {
     while (true) {
@@ -141,18 +172,16 @@ class Unpickler {
           break;
         }
         case 'c': {  // GLOBAL
-          auto g = make(PyValue::Global);
           const std::string module = line();
-          g->s = module + "." + line();
-          push(g);
+          push(global(module + "." + line()));
           break;
         }
         case 0x93: {  // STACK_GLOBAL
           auto name = pop();
           auto module = pop();
-          auto g = make(PyValue::Global);
-          g->s = module->s + "." + name->s;
-          push(g);
+          SQ_CHECK(name->kind == PyValue::Str && module->kind == PyValue::Str,
+                   where(1) << "STACK_GLOBAL needs two strings");
+          push(global(module->s + "." + name->s));
           break;
         }
         case 'R':    // REDUCE
@@ -181,6 +210,16 @@ class Unpickler {
     std::ostringstream os;
     os << "'" << file_ << "': data.pkl offset " << (p_ - begin_ - back) << ": ";
     return os.str();
+  }
+  PyPtr global(const std::string& name) {
+    SQ_CHECK(allowed_global(name),
+             where() << "global '" << name.substr(0, 200)
+                     << "' is refused: a state dict needs only collections.OrderedDict, torch._utils' tensor "
+                        "rebuilders and torch storage classes (this file is not a state dict saved with "
+                        "torch.save(model.state_dict(), f))");
+    auto g = make(PyValue::Global);
+    g->s = name;
+    return g;
   }
   void need(size_t n) { SQ_CHECK(static_cast<size_t>(end_ - p_) >= n, where() << "truncated pickle"); }
   uint8_t byte() {
@@ -216,6 +255,10 @@ class Unpickler {
     return s;
   }
 
+  PyPtr make(PyValue::Kind k) {
+    all_.push_back(make_value(k));
+    return all_.back();
+  }
   void push(PyPtr v) { stack_.push_back(std::move(v)); }
   void push_bool(bool b) {
     auto v = make(PyValue::Bool);
@@ -303,7 +346,7 @@ class Unpickler {
     SQ_CHECK(args->kind == PyValue::Tuple, where() << "REDUCE arguments are not a tuple");
     const auto& a = args->items;
     if (fn->kind == PyValue::Global) {
-      if (fn->s == "collections.OrderedDict" || fn->s == "builtins.dict") return make(PyValue::Dict);
+      if (fn->s == "collections.OrderedDict") return make(PyValue::Dict);
       if (fn->s == "torch._utils._rebuild_tensor_v2" || fn->s == "torch._utils._rebuild_tensor")
         return rebuild_tensor(a);
       if (fn->s == "torch._utils._rebuild_parameter" ||
@@ -327,11 +370,15 @@ class Unpickler {
     const auto stride = int_tuple(a[3], "tensor stride");
     SQ_CHECK(size.size() == stride.size(), where() << "tensor size and stride differ in rank");
     int64_t last = offset;  // largest element index the view touches
+    int64_t numel = 1;
     bool empty = false;
     for (size_t d = 0; d < size.size(); ++d) {
       SQ_CHECK(size[d] >= 0 && stride[d] >= 0, where() << "negative tensor size or stride");
       if (size[d] == 0) empty = true;
-      last += (size[d] - 1) * stride[d];
+      int64_t reach = 0;
+      SQ_CHECK(!__builtin_mul_overflow(std::max<int64_t>(size[d] - 1, 0), stride[d], &reach) &&
+                   !__builtin_add_overflow(last, reach, &last) && !__builtin_mul_overflow(numel, size[d], &numel),
+               where() << "tensor size or stride out of range");
     }
     SQ_CHECK(offset >= 0 && (empty || last < storage.numel()),
              where() << "tensor view (offset " << offset << ") runs past its storage '"
@@ -348,7 +395,11 @@ class Unpickler {
     const auto& type = pid->items[1];
     const auto& key = pid->items[2];
     SQ_CHECK(type->kind == PyValue::Global, where() << "storage type is not a class");
-    SQ_CHECK(key->kind == PyValue::Str, where() << "storage key is not a string");
+    SQ_CHECK(key->kind == PyValue::Str && !key->s.empty() && key->s.size() <= 64 &&
+                 key->s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_") ==
+                     std::string::npos,
+             where() << "storage key must be a short plain name (letters, digits, '_'), got '"
+                     << key_text(key).substr(0, 80) << "'");
     const int64_t numel = as_int(pid->items[4], "storage size", where());
     auto cached = storages_.find(key->s);
     if (cached != storages_.end()) return cached->second;
@@ -363,9 +414,11 @@ class Unpickler {
     at::DataPtr ptr;
     size_t bytes = 0;
     std::tie(ptr, bytes) = reader_.getRecord(record);
-    const size_t need = static_cast<size_t>(numel) * c10::elementSize(st->dtype);
-    SQ_CHECK(bytes >= need, "'" << file_ << "': storage record '" << record << "' holds " << bytes
-                                << " bytes, " << need << " expected");
+    const size_t item = c10::elementSize(st->dtype);
+    SQ_CHECK(numel >= 0 && static_cast<size_t>(numel) <= bytes / item,
+             "'" << file_ << "': storage record '" << record << "' holds " << bytes << " bytes, " << numel
+                 << " elements of " << item << " bytes claimed");
+    const size_t need = static_cast<size_t>(numel) * item;
     auto v = make(PyValue::Storage);
     v->s = key->s;
     v->tensor = torch::empty({numel}, torch::TensorOptions().dtype(st->dtype));
@@ -383,11 +436,8 @@ class Unpickler {
   std::vector<size_t> marks_;
   std::unordered_map<uint64_t, PyPtr> memo_;
   std::unordered_map<std::string, PyPtr> storages_;
+  std::vector<PyPtr> all_;
 };
-
-std::string key_text(const PyPtr& k) {
-  return k->kind == PyValue::Str || k->kind == PyValue::Bytes ? k->s : std::string("<") + kind_name(k->kind) + ">";
-}
 
 bool holds_tensors(const PyValue& d) {
   if (d.kind != PyValue::Dict || d.entries.empty()) return false;
@@ -398,11 +448,32 @@ bool holds_tensors(const PyValue& d) {
 
 }  // namespace
 
+namespace {
+
+StateDict read_state_dict_archive(const std::string& path);
+
+}  // namespace
+
+// Any failure inside libtorch's zip reader (a record that does not read back, after the
+// archive opened) becomes an error naming the file, like the ones below.
 StateDict read_torch_state_dict(const std::string& path) {
+  try {
+    return read_state_dict_archive(path);
+  } catch (const c10::Error& e) {
+    std::string why = e.what_without_backtrace();
+    if (why.size() > 200) why = why.substr(0, 200) + "...";
+    SQ_FAIL("'" << path << "' is not a readable torch.save zip archive (" << why << ")");
+  }
+}
+
+namespace {
+
+StateDict read_state_dict_archive(const std::string& path) {
   {
     std::ifstream probe(path, std::ios::binary);
     SQ_CHECK(probe.good(), "cannot read PyTorch file '" << path << "' (missing or unreadable)");
   }
+  check_zip_bounds(path);
   std::unique_ptr<caffe2::serialize::PyTorchStreamReader> reader;
   try {
     reader = std::make_unique<caffe2::serialize::PyTorchStreamReader>(path);
@@ -424,7 +495,8 @@ StateDict read_torch_state_dict(const std::string& path) {
   at::DataPtr pkl;
   size_t size = 0;
   std::tie(pkl, size) = reader->getRecord("data.pkl");
-  PyPtr root = Unpickler(path, static_cast<const uint8_t*>(pkl.get()), size, *reader).run();
+  Unpickler unpickler(path, static_cast<const uint8_t*>(pkl.get()), size, *reader);
+  PyPtr root = unpickler.run();
 
   // A state dict, or a training checkpoint wrapping one under "state_dict" / "model".
   const PyValue* dict = root.get();
@@ -461,8 +533,6 @@ StateDict read_torch_state_dict(const std::string& path) {
   }
   return sd;
 }
-
-namespace {
 
 std::string shape_text(const torch::Tensor& t) {
   std::ostringstream os;

@@ -179,8 +179,9 @@ std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, const std::vector<i
   model->eval();
   const LayerTable& table = model->table();
   std::vector<torch::Tensor> weights;
+  const auto params = model->named_parameters(true);  // find() points into this dict: keep it alive
   for (const auto& l : table.layers()) {
-    auto* w = model->named_parameters(true).find(l.name + ".weight");
+    auto* w = params.find(l.name + ".weight");
     SQ_CHECK(w != nullptr, "the model has no parameter '" << l.name << ".weight'");
     weights.push_back(*w);
   }

@@ -1,5 +1,7 @@
 #include "sensitivity/results.h"
 
+#include <cmath>
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <sys/stat.h>
@@ -13,6 +15,7 @@
 #include <sstream>
 
 #include "util/error.h"
+#include "util/json_number.h"
 #include "util/fs.h"
 
 namespace sq {
@@ -102,30 +105,32 @@ nlohmann::json sweep_row_to_json(const SweepRow& r) {
 SweepRow sweep_row_from_json(const nlohmann::json& j, const std::string& where) {
   SweepRow r;
   try {
-    r.layer = j.at("layer");
+    r.layer = json_number<decltype(r.layer)>(j.at("layer"), where + ": 'layer'");
     r.name = j.at("name");
     r.role = j.at("role");
-    r.params = j.at("params");
-    r.macs = j.at("macs");
+    r.params = json_number<decltype(r.params)>(j.at("params"), where + ": 'params'");
+    r.macs = json_number<decltype(r.macs)>(j.at("macs"), where + ": 'macs'");
     r.probe = j.at("probe");
     r.base = j.value("base", "int8");
     r.method = j.value("method", "qat");  // rows written before the methods were qat
     parse_sweep_method(r.method);
-    r.repeat = j.value("repeat", 0);
+    if (j.contains("repeat")) r.repeat = json_number<decltype(r.repeat)>(j.at("repeat"), where + ": 'repeat'");
     r.val_loss = j.value("val_loss", 0.0);
     r.delta_std = j.value("delta_std", 0.0);
     if (j.contains("predicted_delta"))
       for (const auto& item : j.at("predicted_delta").items()) r.predicted_delta[std::stoi(item.key())] = item.value();
-    r.esa_score = j.at("esa_score");
-    r.e_q_deg = j.at("e_q_deg");
-    r.e_t_m = j.at("e_t_m");
-    r.epochs = j.at("epochs");
-    r.seconds = j.at("seconds");
+    r.esa_score = json_number<double>(j.at("esa_score"), where + ": 'esa_score'");
+    r.e_q_deg = json_number<double>(j.at("e_q_deg"), where + ": 'e_q_deg'");
+    r.e_t_m = json_number<double>(j.at("e_t_m"), where + ": 'e_t_m'");
+    r.epochs = json_number<decltype(r.epochs)>(j.at("epochs"), where + ": 'epochs'");
+    r.seconds = json_number<double>(j.at("seconds"), where + ": 'seconds'");
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL(where << ": not a sweep row: " << e.what());
-  } catch (const std::invalid_argument& e) {
+  } catch (const std::logic_error& e) {  // std::stoi: invalid_argument, out_of_range
     SQ_FAIL(where << ": not a sweep row: a predicted_delta key is not a bit width");
   }
+  SQ_CHECK(std::isfinite(r.esa_score) && std::isfinite(r.e_q_deg) && std::isfinite(r.e_t_m),
+           where << ": esa_score, e_q_deg and e_t_m must be finite numbers");
   return r;
 }
 
@@ -215,12 +220,15 @@ std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file) {
   for (int n = 1; std::getline(in, line); ++n) {
     if (line.empty()) continue;
     const std::string where = path + ":" + std::to_string(n);
-    try {
-      SweepRow r = sweep_row_from_json(nlohmann::json::parse(line), where);
-      if (seen.insert(r.key()).second) rows.push_back(r);
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "warning: %s: skipping an incomplete line (%s)\n", where.c_str(), e.what());
+    // A line that is not JSON is what a writer killed mid-line leaves: skipped. A JSON
+    // line that is not a row is an error (no kill writes one).
+    const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_discarded()) {
+      std::fprintf(stderr, "warning: %s: skipping an incomplete line (not JSON)\n", where.c_str());
+      continue;
     }
+    SweepRow r = sweep_row_from_json(j, where);
+    if (seen.insert(r.key()).second) rows.push_back(r);
   }
   return rows;
 }

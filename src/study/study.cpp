@@ -25,6 +25,7 @@
 #include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/error.h"
+#include "util/json_number.h"
 #include "util/fs.h"
 
 namespace sq {
@@ -76,21 +77,24 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
     c.data = j.at("data");
     c.scale = j.at("scale");
     c.model = model_config_from_json(j.at("model"), where);
-    c.batch = j.at("batch");
-    c.float_epochs = j.at("float_epochs");
-    c.float_lr = j.at("float_lr");
-    c.qat_epochs = j.at("qat_epochs");
-    c.qat_lr = j.at("qat_lr");
-    c.sweep_epochs = j.at("sweep_epochs");
+    c.batch = json_number<decltype(c.batch)>(j.at("batch"), "'" + where + "': 'batch'");
+    c.float_epochs = json_number<decltype(c.float_epochs)>(j.at("float_epochs"), "'" + where + "': 'float_epochs'");
+    c.float_lr = json_number<double>(j.at("float_lr"), "'" + where + "': 'float_lr'");
+    c.qat_epochs = json_number<decltype(c.qat_epochs)>(j.at("qat_epochs"), "'" + where + "': 'qat_epochs'");
+    c.qat_lr = json_number<double>(j.at("qat_lr"), "'" + where + "': 'qat_lr'");
+    c.sweep_epochs = json_number<decltype(c.sweep_epochs)>(j.at("sweep_epochs"), "'" + where + "': 'sweep_epochs'");
     c.sweep_layers = j.at("sweep_layers");
-    c.ptq_images = j.value("ptq_images", c.ptq_images);
-    c.hessian_samples = j.value("hessian_samples", c.hessian_samples);
+    if (j.contains("ptq_images")) c.ptq_images = json_number<int>(j["ptq_images"], "'" + where + "': 'ptq_images'");
+    if (j.contains("hessian_samples"))
+      c.hessian_samples = json_number<int>(j["hessian_samples"], "'" + where + "': 'hessian_samples'");
     c.allocation_method = j.value("allocation_method", c.allocation_method);
-    c.candidates = j.at("candidates").get<std::vector<int>>();
-    c.target_fps = j.at("target_fps");
-    c.clock_mhz = j.at("clock_mhz");
+    SQ_CHECK(j.at("candidates").is_array(), "'" << where << "': 'candidates' must be an array of bit widths");
+    c.candidates.clear();
+    for (const auto& b : j.at("candidates")) c.candidates.push_back(json_number<int>(b, "'" + where + "': 'candidates'"));
+    c.target_fps = json_number<double>(j.at("target_fps"), "'" + where + "': 'target_fps'");
+    c.clock_mhz = json_number<double>(j.at("clock_mhz"), "'" + where + "': 'clock_mhz'");
     c.board = j.at("board");
-    c.seed = j.at("seed");
+    c.seed = json_number<decltype(c.seed)>(j.at("seed"), "'" + where + "': 'seed'");
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL("'" << where << "': " << e.what());
   }
@@ -377,6 +381,19 @@ void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths&
 
 }  // namespace
 
+nlohmann::json read_study_state(const std::string& path) {
+  nlohmann::json state = read_json_file(path);
+  SQ_CHECK(state.is_object() && state.contains("config") && state["config"].is_object(),
+           "'" << path << "': a study state must be an object with a 'config' object");
+  if (!state.contains("stages")) state["stages"] = nlohmann::json::object();
+  SQ_CHECK(state["stages"].is_object(), "'" << path << "': 'stages' must be an object");
+  for (const auto& [stage, done] : state["stages"].items()) {
+    SQ_CHECK(done.is_object() && done.contains("seconds"), "'" << path << "': stage '" << stage << "' has no 'seconds'");
+    json_number<double>(done["seconds"], "'" + path + "': stage '" + stage + "' 'seconds'");
+  }
+  return state;
+}
+
 StudyResult run_study(const StudyConfig& requested) {
   SQ_CHECK(!requested.out.empty(), "study: --out is required");
   const StudyPaths p{requested.out};
@@ -385,9 +402,9 @@ StudyResult run_study(const StudyConfig& requested) {
   StudyConfig c = requested;
   if (requested.resume) {
     SQ_CHECK(file_exists(state_path), "--resume: '" << state_path << "' does not exist (nothing to resume)");
-    state = read_json_file(state_path);
+    state = read_study_state(state_path);
     // The study's own config wins; only how it runs comes from the flags.
-    c = study_config_from_json(state.at("config"), state_path);
+    c = study_config_from_json(state["config"], state_path);
     c.out = requested.out;
     c.threads = requested.threads;
     c.workers = requested.workers;

@@ -62,6 +62,9 @@ struct StudyConfig {
 };
 nlohmann::json study_config_to_json(const StudyConfig& c);
 StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& where);
+// study.json as --resume reads it: {"format", "config": {...}, "stages": {stage: {"seconds"}}},
+// checked (errors name the file and key); its "config" goes to study_config_from_json.
+nlohmann::json read_study_state(const std::string& path);
 
 // The stage names, in order.
 const std::vector<std::string>& study_stages();

@@ -1,14 +1,19 @@
 #include "train/checkpoint.h"
 
+#include <caffe2/serialize/inline_container.h>
 #include <torch/torch.h>
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 
 #include "quant/quant_backbone.h"
+#include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/pickle_bounds.h"
+#include "util/zip_bounds.h"
 
 namespace sq {
 
@@ -16,23 +21,52 @@ namespace {
 
 constexpr const char* kFormat = "spacequant.checkpoint/1";
 
-std::string hex64(uint64_t v) {
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(v));
-  return buf;
-}
-
-nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t checksum) {
+nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t weights, const std::string& train) {
   return {{"format", kFormat},
           {"model", model_config_to_json(m.model)},
           {"bits", m.bits},
           {"epoch", m.epoch},
           {"train_state", m.train_state},
-          {"weights_fnv1a", hex64(checksum)}};
+          {"weights_fnv1a", hex64(weights)},
+          {"train_fnv1a", train}};
+}
+
+// The training state's records ("optimizer_bytes": the optimizer's own archive as
+// bytes, "torch_rng"): what "train_fnv1a" covers, so a corrupted momentum buffer is
+// found like a corrupted weight.
+std::string train_checksum(const torch::Tensor& optimizer_bytes, const torch::Tensor& rng) {
+  Fnv1a h;
+  for (const torch::Tensor& t : {optimizer_bytes, rng})
+    if (t.defined()) h.add(t.data_ptr(), t.numel() * t.element_size());
+  return h.hex();
+}
+
+torch::Tensor bytes_tensor(const std::string& bytes) {
+  auto t = torch::empty({static_cast<int64_t>(bytes.size())}, torch::kUInt8);
+  if (!bytes.empty()) std::memcpy(t.data_ptr(), bytes.data(), bytes.size());
+  return t;
+}
+
+// Every pickle of the archive, checked before libtorch's unpickler trusts its lengths.
+void check_archive_pickles(const std::string& path) {
+  try {
+    caffe2::serialize::PyTorchStreamReader reader(path);
+    for (const std::string& name : reader.getAllRecords()) {
+      if (name.size() < 4 || name.compare(name.size() - 4, 4, ".pkl") != 0) continue;
+      at::DataPtr data;
+      size_t size = 0;
+      std::tie(data, size) = reader.getRecord(name);
+      check_pickle_bounds(static_cast<const uint8_t*>(data.get()), size, "checkpoint '" + path + "' record '" + name + "'");
+    }
+  } catch (const c10::Error& e) {
+    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace() << ")");
+  }
 }
 
 torch::serialize::InputArchive open_archive(const std::string& path) {
   SQ_CHECK(file_exists(path), "checkpoint '" << path << "' does not exist");
+  check_zip_bounds(path);
+  check_archive_pickles(path);
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(path);
@@ -41,6 +75,12 @@ torch::serialize::InputArchive open_archive(const std::string& path) {
                            << ")");
   }
   return archive;
+}
+
+torch::Tensor optional_tensor(torch::serialize::InputArchive& archive, const std::string& key) {
+  torch::Tensor t;
+  if (!archive.try_read(key, t)) return {};
+  return t;
 }
 
 CheckpointMeta meta_from_archive(torch::serialize::InputArchive& archive, const std::string& path) {
@@ -62,6 +102,7 @@ CheckpointMeta meta_from_archive(torch::serialize::InputArchive& archive, const 
   m.epoch = j.value("epoch", 0);
   m.train_state = j.value("train_state", nlohmann::json());
   m.weights_checksum = j.value("weights_fnv1a", "");
+  m.train_checksum = j.value("train_fnv1a", "");
   return m;
 }
 
@@ -91,15 +132,25 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
   archive.write("model", model_archive);
   CheckpointMeta m = meta;
   m.bits = model->bits().to_json();  // the model's own bit widths, whatever the caller passed
-  archive.write("meta", c10::IValue(meta_to_json(m, state_fingerprint(model, StateSet::Everything)).dump()));
+  torch::Tensor optimizer_bytes;
   if (optimizer) {
     torch::serialize::OutputArchive opt_archive;
     optimizer->save(opt_archive);
-    archive.write("optimizer", opt_archive);
+    std::string bytes;
+    opt_archive.save_to([&bytes](const void* data, size_t n) {
+      bytes.append(static_cast<const char*>(data), n);
+      return n;
+    });
+    optimizer_bytes = bytes_tensor(bytes);
+    archive.write("optimizer_bytes", optimizer_bytes);
   }
   // The generator state makes dropout (and anything else drawing from torch's RNG)
   // continue exactly on --resume.
-  archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
+  const torch::Tensor rng = at::detail::getDefaultCPUGenerator().get_state();
+  archive.write("torch_rng", rng);
+  archive.write("meta", c10::IValue(meta_to_json(m, state_fingerprint(model, StateSet::Everything),
+                                                 train_checksum(optimizer_bytes, rng))
+                                        .dump()));
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   try {
     archive.save_to(tmp);
@@ -143,6 +194,13 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
                               << actual << ", recorded " << out.meta.weights_checksum
                               << "): the file changed after writing; use another checkpoint or retrain");
     }
+    if (!out.meta.train_checksum.empty()) {
+      const std::string actual = train_checksum(optional_tensor(archive, "optimizer_bytes"), optional_tensor(archive, "torch_rng"));
+      SQ_CHECK(actual == out.meta.train_checksum,
+               "checkpoint '" << path << "': its training state (optimizer, RNG) does not match the checksum recorded "
+                              << "when it was written (" << actual << ", recorded " << out.meta.train_checksum
+                              << "): the file changed after writing; use another checkpoint or retrain");
+    }
     return out;
   });
 }
@@ -151,7 +209,15 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
   reading(path, [&] {
     auto archive = open_archive(path);
     torch::serialize::InputArchive opt_archive;
-    SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
+    const torch::Tensor bytes = optional_tensor(archive, "optimizer_bytes");
+    if (bytes.defined()) {
+      const CheckpointMeta meta = meta_from_archive(archive, path);
+      SQ_CHECK(train_checksum(bytes, optional_tensor(archive, "torch_rng")) == meta.train_checksum,
+               "checkpoint '" << path << "': its optimizer state does not match the checksum recorded when it was written");
+      opt_archive.load_from(static_cast<const char*>(bytes.data_ptr()), static_cast<size_t>(bytes.numel()));
+    } else {  // written before the optimizer was stored as bytes
+      SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
+    }
     optimizer.load(opt_archive);
     torch::Tensor rng;
     if (archive.try_read("torch_rng", rng)) {
@@ -163,22 +229,18 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
 }
 
 uint64_t state_fingerprint(MobileURSONet& model, StateSet which) {
-  uint64_t h = 1469598103934665603ULL;
-  auto mix = [&h](const void* data, size_t n) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ULL;
-  };
+  Fnv1a h;
   auto add = [&](const torch::OrderedDict<std::string, torch::Tensor>& tensors) {
     for (const auto& p : tensors) {
       if (which == StateSet::QuantizerScales && !is_quantizer_state(p.key())) continue;
       const auto t = p.value().detach().to(torch::kCPU).contiguous();
-      mix(p.key().data(), p.key().size());
-      mix(t.data_ptr(), t.numel() * t.element_size());
+      h.add(p.key());
+      h.add(t.data_ptr(), t.numel() * t.element_size());
     }
   };
   add(model->named_parameters(true));
   if (which == StateSet::Everything) add(model->named_buffers(true));
-  return h;
+  return h.value();
 }
 
 }  // namespace sq

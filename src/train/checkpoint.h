@@ -23,6 +23,7 @@ struct CheckpointMeta {
   int epoch = 0;               // epochs completed
   nlohmann::json train_state;  // trainer's own state (schedule, RNG, best metric...)
   std::string weights_checksum;  // read back: the "weights_fnv1a" written with it ("" if none)
+  std::string train_checksum;    // read back: "train_fnv1a", over the optimizer and RNG records
 };
 
 void save_checkpoint(const std::string& path, MobileURSONet& model, const CheckpointMeta& meta,

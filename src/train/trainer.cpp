@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 
 #include "quant/exact_backbone.h"
@@ -406,6 +407,17 @@ TrainResult train(const TrainConfig& requested) {
       parse_device(dist.active() && c.device == "cuda" ? "cuda:" + std::to_string(dist.env().local_rank) : c.device);
 
   const Dataset ds = open_dataset(c.data);
+  // Every input is read before anything is written, so a bad one leaves --out as it was.
+  std::optional<BitWidthConfig> bits;
+  if (!c.resume) bits = BitWidthConfig::load(c.bits, LayerTable::build(c.model));
+  LoadedCheckpoint init;
+  if (!c.init.empty() && !c.resume) {
+    init = load_checkpoint(c.init);
+    SQ_CHECK(init.meta.model.width_mult == c.model.width_mult && init.meta.model.ori_bins == c.model.ori_bins,
+             "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
+                        << " ori bins; this run wants width " << c.model.width_mult << " and "
+                        << c.model.ori_bins);
+  }
   Split split;
   if (c.resume) {
     split = split_from_json(read_json_file(split_path), ds, split_path);
@@ -428,15 +440,9 @@ TrainResult train(const TrainConfig& requested) {
   // On --resume the model (bit widths included) comes from last.pt.
   LoadedCheckpoint last;
   if (c.resume) last = load_checkpoint(last_path);
-  MobileURSONet model = c.resume ? last.model
-                                 : MobileURSONet(c.model, BitWidthConfig::load(c.bits, LayerTable::build(c.model)));
+  MobileURSONet model = c.resume ? last.model : MobileURSONet(c.model, *bits);
   bool scales_ready = !model->quantized() || c.resume;
   if (!c.init.empty() && !c.resume) {
-    LoadedCheckpoint init = load_checkpoint(c.init);
-    SQ_CHECK(init.meta.model.width_mult == c.model.width_mult && init.meta.model.ori_bins == c.model.ori_bins,
-             "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
-                        << " ori bins; this run wants width " << c.model.width_mult << " and "
-                        << c.model.ori_bins);
     scales_ready = copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits) || scales_ready;
   }
   model->to(device);

@@ -25,7 +25,7 @@ nlohmann::json read_json_file(const std::string& path) {
   const std::string text = read_text_file(path);
   try {
     return nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // parse_error; out_of_range: a number beyond double
     SQ_FAIL("malformed JSON in '" << path << "': " << e.what());
   }
 }

@@ -13,12 +13,14 @@ using sqtest::TempDir;
 
 namespace {
 
-// 11 labeled 64x40 PNG images: 3 batches of 4 (the last one partial).
+// 11 labeled 64x40 PNG images: 3 batches of 4 (the last one partial), with the SPEED
+// camera scaled to that size (the loader requires every image at the camera's size).
 class LoaderTest : public ::testing::Test {
  protected:
   void SetUp() override {
     dir_ = std::make_unique<TempDir>("loader");
     sqtest::write_speed_dataset(dir_->path(), 11, 0, 64, 40);
+    sqtest::write_json(dir_->path() + "/camera.json", sq::camera_to_json(sq::Camera::speed().resized(64, 40)));
     ds_ = sq::open_dataset(dir_->path());
   }
   sq::LoaderOptions options(bool train) const {

@@ -7,6 +7,7 @@
 #include <onnx/onnx_pb.h>
 #include <torch/torch.h>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -23,6 +24,7 @@
 #include "support/quant_models.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"
+#include "util/fs.h"
 
 namespace fs = std::filesystem;
 
@@ -228,10 +230,52 @@ TEST(ExportFiles, ReadingABrokenGraphNamesTheFileAndKey) {
   sq::write_int_graph(sq::streamline(sq::build_export_graph(*m)), dir);
   auto j = nlohmann::json::parse(std::ifstream(dir + "/graph.json"));
   j["nodes"][1].erase("weights");
+  j["fnv1a"] = sq::int_graph_checksum(j);  // a consistent graph with a key missing
   std::ofstream(dir + "/graph.json") << j.dump();
   const std::string e = error_of([&] { sq::read_int_graph(dir); });
   EXPECT_NE(e.find("graph.json"), std::string::npos) << e;
   EXPECT_NE(e.find("'weights'"), std::string::npos) << e;
+}
+
+// Bytes changed after export: one digit of graph.json, one byte of an array file, an
+// array name leaving the folder. Each is refused by name; the intact export reads.
+TEST(ExportFiles, ACorruptedGraphOrArrayIsRefusedNeverRun) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const std::string dir = fresh("sq_int_graph_corrupt");
+  sq::write_int_graph(sq::streamline(sq::build_export_graph(*m)), dir);
+  EXPECT_NO_THROW(sq::read_int_graph(dir));
+  const std::string graph = dir + "/graph.json";
+  const std::string original = sq::read_text_file(graph);
+
+  // A scale's digit: still valid JSON, a different graph.
+  std::string text = original;
+  const size_t at = text.find("\"output_scale\": ") + 16;
+  ASSERT_TRUE(std::isdigit(static_cast<unsigned char>(text[at + 2]))) << text.substr(at, 20);
+  text[at + 2] = text[at + 2] == '9' ? '1' : text[at + 2] + 1;
+  std::ofstream(graph, std::ios::trunc) << text;
+  std::string e = error_of([&] { sq::read_int_graph(dir); });
+  EXPECT_NE(e.find("graph.json"), std::string::npos) << e;
+  EXPECT_NE(e.find("checksum"), std::string::npos) << e;
+  std::ofstream(graph, std::ios::trunc) << original;
+
+  // One byte of a weight array.
+  auto j = nlohmann::json::parse(original);
+  const std::string weights = dir + "/" + j["nodes"][1]["weights"].get<std::string>();
+  std::string bytes = sq::read_text_file(weights);
+  bytes[bytes.size() - 1] ^= 0x01;
+  std::ofstream(weights, std::ios::binary | std::ios::trunc) << bytes;
+  e = error_of([&] { sq::read_int_graph(dir); });
+  EXPECT_NE(e.find(weights), std::string::npos) << e;
+  EXPECT_NE(e.find("checksum"), std::string::npos) << e;
+
+  // An array name with a path, even with a matching checksum.
+  j["nodes"][1]["weights"] = "../x.npy";
+  j["fnv1a"] = sq::int_graph_checksum(j);
+  std::ofstream(graph, std::ios::trunc) << j.dump();
+  e = error_of([&] { sq::read_int_graph(dir); });
+  EXPECT_NE(e.find("'../x.npy'"), std::string::npos) << e;
+  EXPECT_NE(e.find("plain file names"), std::string::npos) << e;
 }
 
 // Checkpoints for the CLI: a quantized and a Float32 one.

@@ -80,13 +80,13 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
   const nlohmann::json design = read_json_file(design_path);
   SQ_CHECK(!images.empty(), "csim: no images to simulate");
 
+  const IntegerEngine engine(read_int_graph(int_dir));  // checked before the (slow) build
   CsimReport r;
   const std::string build_dir = o.build_dir.empty() ? join_path(hls_dir, "build") : o.build_dir;
   auto t0 = std::chrono::steady_clock::now();
   r.executable = build_csim(hls_dir, build_dir, o.jobs, &r.rebuilt);
   r.build_seconds = seconds_since(t0);
 
-  const IntegerEngine engine(read_int_graph(int_dir));
   const auto& shape = engine.graph().value(engine.graph().input).shape;
   const size_t in_size = static_cast<size_t>(shape[0] * shape[1] * shape[2]);
   std::vector<int32_t> input;
