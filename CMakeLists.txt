@@ -20,6 +20,26 @@ find_package(cxxopts REQUIRED)
 find_package(Threads REQUIRED)
 find_package(ONNX REQUIRED)  # libonnx-dev: the protobuf classes of the QONNX writer
 
+# Checking builds (scripts/test.sh --sanitize, scripts/fuzz.sh): AddressSanitizer and
+# UndefinedBehaviorSanitizer over the library, the CLI and the tests; the fuzz targets
+# (fuzz/, libFuzzer) need clang. Both replace tcmalloc: ASan brings its own malloc.
+option(SPACEQUANT_SANITIZE "Build with -fsanitize=address,undefined" OFF)
+option(SPACEQUANT_FUZZ "Build the libFuzzer targets of fuzz/ (clang; implies SPACEQUANT_SANITIZE)" OFF)
+if(SPACEQUANT_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "SPACEQUANT_FUZZ needs clang (libFuzzer); configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  set(SPACEQUANT_SANITIZE ON)
+  # Coverage feedback for the fuzzers from every parser in the library.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(SPACEQUANT_SANITIZE)
+  # Any UB report fails the run (no recovery), like an ASan report.
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
+  set(SPACEQUANT_ALLOCATOR system CACHE STRING "" FORCE)
+endif()
+
 # A caching allocator for every binary: glibc's malloc hands each large tensor back to
 # the OS and the next one page-faults in, which costs libtorch's element-wise ops up to
 # 30x here. tcmalloc (libgoogle-perftools-dev) keeps freed pages.
@@ -78,7 +98,17 @@ set_target_properties(spacequant_cli PROPERTIES OUTPUT_NAME spacequant
 target_link_libraries(spacequant_cli PRIVATE spacequant cxxopts::cxxopts)
 target_precompile_headers(spacequant_cli REUSE_FROM spacequant)
 
+# The parsers of outside input behind one entry point: the fuzz targets and the suite's
+# replay of the fuzz corpora (tests/fuzz) link it.
+add_library(spacequant_fuzz_parsers STATIC ${PROJECT_SOURCE_DIR}/fuzz/parsers.cpp ${PROJECT_SOURCE_DIR}/fuzz/fuzz_input.cpp)
+target_include_directories(spacequant_fuzz_parsers PUBLIC ${PROJECT_SOURCE_DIR}/fuzz)
+target_link_libraries(spacequant_fuzz_parsers PUBLIC spacequant)
+target_precompile_headers(spacequant_fuzz_parsers REUSE_FROM spacequant)
+
 include(CTest)
 if(BUILD_TESTING)
   add_subdirectory(tests)
+endif()
+if(SPACEQUANT_FUZZ)
+  add_subdirectory(fuzz)
 endif()

@@ -24,3 +24,8 @@ foreach(folder ${TEST_FOLDERS})
     endif()
   endif()
 endforeach()
+
+# The replay of the fuzz corpora and findings runs the fuzz targets' own parsers.
+if(TARGET test_fuzz)
+  target_link_libraries(test_fuzz PRIVATE spacequant_fuzz_parsers)
+endif()
