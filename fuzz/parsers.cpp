@@ -18,6 +18,7 @@
 #include "fuzz_input.h"
 #include "models/layer_table.h"
 #include "models/state_dict.h"
+#include "models/torch_save.h"
 #include "models/ursonet.h"
 #include "quant/bitwidth_config.h"
 #include "quant/quant_backbone.h"
@@ -52,7 +53,15 @@ void parse_pickle(const uint8_t* data, size_t size) {
     writer.writeRecord("byteorder", "little", 6);
     writer.writeEndOfFile();
   }
-  read_torch_state_dict(path);
+  // Both readings: as a state dict (import) and with libtorch's archive modules taken as
+  // dicts (checkpoints).
+  try {
+    read_torch_state_dict(path);
+  } catch (const Error&) {
+  }
+  TorchReadOptions o;
+  o.libtorch_modules = true;
+  read_torch_dict(path, o);
 }
 
 // int_graph: the input replaces graph.json beside a real export's arrays. An input that

@@ -36,6 +36,7 @@ int info(int argc, char** argv) {
   if (const std::string ckpt = args["checkpoint"].as<std::string>(); !ckpt.empty()) {
     LoadedCheckpoint c = load_checkpoint(ckpt);  // errors when the bytes changed after writing
     nlohmann::json j = {{"checkpoint", ckpt},
+                        {"format", c.meta.format},
                         {"epoch", c.meta.epoch},
                         {"model", model_config_to_json(c.meta.model)},
                         {"quantized", c.model->quantized()},

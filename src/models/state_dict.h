@@ -2,8 +2,8 @@
 // loads them into a module by name.
 //
 // libtorch 1.13's torch::pickle_load turns collections.OrderedDict (what state_dict()
-// returns) into None, so the zip archive is read with caffe2::serialize::PyTorchStreamReader
-// and the small pickle opcode subset torch.save emits is interpreted here.
+// returns) into None, and its TorchScript loader is not bounded against hostile input, so
+// the archive is read by models/torch_save's own unpickler.
 #pragma once
 
 #include <torch/types.h>

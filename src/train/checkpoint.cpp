@@ -1,25 +1,27 @@
 #include "train/checkpoint.h"
 
-#include <caffe2/serialize/inline_container.h>
 #include <torch/torch.h>
-#include <unistd.h>
 
-#include <cstdio>
-#include <cstring>
-#include <filesystem>
+#include <map>
 
+#include "models/state_dict.h"
+#include "models/torch_save.h"
 #include "quant/quant_backbone.h"
 #include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
-#include "util/pickle_bounds.h"
-#include "util/zip_bounds.h"
 
 namespace sq {
 
 namespace {
 
-constexpr const char* kFormat = "spacequant.checkpoint/1";
+// Format 2: a torch.save dict {"meta": JSON text, "model": state dict, "optimizer":
+// {"<group>.<index>.momentum_buffer": tensor}, "torch_rng": tensor}, read by the bounded
+// reader of models/torch_save. Format 1 (a libtorch OutputArchive, TorchScript inside)
+// is still read by the same reader, which takes its `__torch__.Module` objects as dicts
+// and never runs libtorch's TorchScript loader.
+constexpr const char* kFormat = "spacequant.checkpoint/2";
+constexpr const char* kFormatV1 = "spacequant.checkpoint/1";
 
 nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t weights, const std::string& train) {
   return {{"format", kFormat},
@@ -31,201 +33,237 @@ nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t weights, const std
           {"train_fnv1a", train}};
 }
 
-// The training state's records ("optimizer_bytes": the optimizer's own archive as
-// bytes, "torch_rng"): what "train_fnv1a" covers, so a corrupted momentum buffer is
-// found like a corrupted weight.
-std::string train_checksum(const torch::Tensor& optimizer_bytes, const torch::Tensor& rng) {
+// What "train_fnv1a" covers: the optimizer's state and the RNG, so a corrupted momentum
+// buffer is found like a corrupted weight. Format 2: names and bytes of the momentum
+// buffers in key order, then the RNG state; format 1: its optimizer archive's bytes
+// ("optimizer_bytes"), then the RNG state.
+void add_bytes(Fnv1a& h, const torch::Tensor& t) {
+  if (t.defined()) h.add(t.data_ptr(), t.numel() * t.element_size());
+}
+
+std::string train_checksum(const std::map<std::string, torch::Tensor>& momentum, const torch::Tensor& rng) {
   Fnv1a h;
-  for (const torch::Tensor& t : {optimizer_bytes, rng})
-    if (t.defined()) h.add(t.data_ptr(), t.numel() * t.element_size());
+  for (const auto& [key, t] : momentum) {
+    h.add(key);
+    add_bytes(h, t.contiguous());
+  }
+  add_bytes(h, rng);
   return h.hex();
 }
 
-torch::Tensor bytes_tensor(const std::string& bytes) {
-  auto t = torch::empty({static_cast<int64_t>(bytes.size())}, torch::kUInt8);
-  if (!bytes.empty()) std::memcpy(t.data_ptr(), bytes.data(), bytes.size());
-  return t;
+std::string train_checksum_v1(const torch::Tensor& optimizer_bytes, const torch::Tensor& rng) {
+  Fnv1a h;
+  add_bytes(h, optimizer_bytes);
+  add_bytes(h, rng);
+  return h.hex();
 }
 
-// Every pickle of the archive, checked before libtorch's unpickler trusts its lengths.
-void check_archive_pickles(const std::string& path) {
-  try {
-    caffe2::serialize::PyTorchStreamReader reader(path);
-    for (const std::string& name : reader.getAllRecords()) {
-      if (name.size() < 4 || name.compare(name.size() - 4, 4, ".pkl") != 0) continue;
-      at::DataPtr data;
-      size_t size = 0;
-      std::tie(data, size) = reader.getRecord(name);
-      check_pickle_bounds(static_cast<const uint8_t*>(data.get()), size, "checkpoint '" + path + "' record '" + name + "'");
-    }
-  } catch (const c10::Error& e) {
-    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace() << ")");
-  }
+const torch::Tensor* find_tensor(const TorchDict& d, const std::string& key) {
+  auto it = d.tensors.find(key);
+  return it == d.tensors.end() ? nullptr : &it->second;
 }
 
-torch::serialize::InputArchive open_archive(const std::string& path) {
+torch::Tensor tensor_or_none(const TorchDict& d, const std::string& key) {
+  const torch::Tensor* t = find_tensor(d, key);
+  return t ? *t : torch::Tensor();
+}
+
+std::string state_key(const torch::Tensor& p) { return c10::guts::to_string(p.unsafeGetTensorImpl()); }
+
+// A checkpoint file, read once: its dict and its meta.
+struct CheckpointFile {
+  std::string path;
+  TorchDict root;
+  CheckpointMeta meta;
+  bool v1 = false;
+};
+
+CheckpointFile read_file(const std::string& path) {
   SQ_CHECK(file_exists(path), "checkpoint '" << path << "' does not exist");
-  check_zip_bounds(path);
-  check_archive_pickles(path);
-  torch::serialize::InputArchive archive;
-  try {
-    archive.load_from(path);
-  } catch (const c10::Error& e) {
-    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace()
-                           << ")");
-  }
-  return archive;
-}
-
-torch::Tensor optional_tensor(torch::serialize::InputArchive& archive, const std::string& key) {
-  torch::Tensor t;
-  if (!archive.try_read(key, t)) return {};
-  return t;
-}
-
-CheckpointMeta meta_from_archive(torch::serialize::InputArchive& archive, const std::string& path) {
-  c10::IValue v;
-  SQ_CHECK(archive.try_read("meta", v) && v.isString(),
+  CheckpointFile f;
+  f.path = path;
+  TorchReadOptions o;
+  o.what = "checkpoint";
+  o.libtorch_modules = true;
+  f.root = read_torch_dict(path, o);
+  auto meta = f.root.strings.find("meta");
+  SQ_CHECK(meta != f.root.strings.end(),
            "checkpoint '" << path << "' has no 'meta' record: not a spacequant checkpoint"
                           << " (PyTorch state dicts are converted with `spacequant import`)");
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(v.toStringRef());
+    j = nlohmann::json::parse(meta->second);
   } catch (const nlohmann::json::exception& e) {
     SQ_FAIL("checkpoint '" << path << "': malformed meta record: " << e.what());
   }
-  SQ_CHECK(j.value("format", "") == kFormat,
-           "checkpoint '" << path << "': format '" << j.value("format", "") << "', expected '" << kFormat << "'");
-  CheckpointMeta m;
-  m.model = model_config_from_json(j.at("model"), path + ": model");
-  m.bits = j.value("bits", nlohmann::json());
-  m.epoch = j.value("epoch", 0);
-  m.train_state = j.value("train_state", nlohmann::json());
-  m.weights_checksum = j.value("weights_fnv1a", "");
-  m.train_checksum = j.value("train_fnv1a", "");
-  return m;
+  SQ_CHECK(j.is_object(), "checkpoint '" << path << "': the meta record is not a JSON object");
+  const std::string format = j.value("format", "");
+  SQ_CHECK(format == kFormat || format == kFormatV1,
+           "checkpoint '" << path << "': format '" << format.substr(0, 80) << "', expected '" << kFormat << "' (or '"
+                          << kFormatV1 << "')");
+  f.v1 = format == kFormatV1;
+  try {
+    CheckpointMeta& m = f.meta;
+    m.model = model_config_from_json(j.at("model"), path + ": model");
+    m.bits = j.value("bits", nlohmann::json());
+    m.epoch = j.value("epoch", 0);
+    m.train_state = j.value("train_state", nlohmann::json());
+    m.weights_checksum = j.value("weights_fnv1a", "");
+    m.train_checksum = j.value("train_fnv1a", "");
+    m.format = format;
+  } catch (const nlohmann::json::exception& e) {
+    SQ_FAIL("checkpoint '" << path << "': malformed meta record: " << e.what());
+  }
+  return f;
 }
 
-// Reading a damaged archive can fail anywhere in libtorch's unpickler (TorchScript errors
-// are not c10::Error): every failure becomes an error naming the file.
-template <class F>
-auto reading(const std::string& path, F&& f) -> decltype(f()) {
-  try {
-    return f();
-  } catch (const Error&) {
-    throw;
-  } catch (const c10::Error& e) {
-    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what_without_backtrace()
-                           << ")");
-  } catch (const std::exception& e) {
-    SQ_FAIL("checkpoint '" << path << "' is not a readable spacequant checkpoint (" << e.what() << ")");
+// Format 1 kept SGD's state as libtorch's optimizer archive: "state/<tensor address>"
+// holds a momentum buffer, "param_groups/<g>" lists its parameters' addresses in order.
+std::map<std::string, torch::Tensor> momentum_v1(const TorchDict& opt, const std::string& path) {
+  std::map<std::string, torch::Tensor> out;
+  const TorchDict* state = opt.dict_at("state");
+  const TorchDict* groups = opt.dict_at("param_groups");
+  SQ_CHECK(state && groups, "checkpoint '" << path << "': its optimizer state has no 'state' or 'param_groups'");
+  for (int g = 0;; ++g) {
+    auto group = groups->dicts.find("param_groups/" + std::to_string(g));
+    if (group == groups->dicts.end()) break;
+    for (int i = 0;; ++i) {
+      auto key = group->second.strings.find("params/" + std::to_string(i));
+      if (key == group->second.strings.end()) break;
+      auto param = state->dicts.find(key->second);
+      if (param == state->dicts.end()) continue;  // no step taken for it yet
+      if (const torch::Tensor* buf = find_tensor(param->second, "momentum_buffer"))
+        out.emplace(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer", *buf);
+    }
   }
+  return out;
+}
+
+// The momentum buffers by "<group>.<index>.momentum_buffer", checked against the
+// training checksum recorded with them.
+std::map<std::string, torch::Tensor> read_momentum(const CheckpointFile& f) {
+  const torch::Tensor rng = tensor_or_none(f.root, "torch_rng");
+  if (!f.v1) {
+    const TorchDict* opt = f.root.dict_at("optimizer");
+    std::map<std::string, torch::Tensor> momentum = opt ? opt->tensors : std::map<std::string, torch::Tensor>{};
+    SQ_CHECK(f.meta.train_checksum.empty() || train_checksum(momentum, rng) == f.meta.train_checksum,
+             "checkpoint '" << f.path << "': its training state (optimizer, RNG) does not match the checksum "
+                            << "recorded when it was written (" << train_checksum(momentum, rng) << ", recorded "
+                            << f.meta.train_checksum << "): the file changed after writing; use another checkpoint or retrain");
+    return momentum;
+  }
+  if (const torch::Tensor* bytes = find_tensor(f.root, "optimizer_bytes")) {
+    SQ_CHECK(f.meta.train_checksum.empty() || train_checksum_v1(*bytes, rng) == f.meta.train_checksum,
+             "checkpoint '" << f.path << "': its training state (optimizer, RNG) does not match the checksum "
+                            << "recorded when it was written (" << train_checksum_v1(*bytes, rng) << ", recorded "
+                            << f.meta.train_checksum << "): the file changed after writing; use another checkpoint or retrain");
+    const torch::Tensor b = bytes->contiguous();
+    TorchReadOptions o;
+    o.what = "checkpoint";
+    o.libtorch_modules = true;
+    const std::string archive(static_cast<const char*>(b.data_ptr()), static_cast<size_t>(b.numel()));
+    return momentum_v1(read_torch_dict_bytes(archive, f.path + " (its optimizer state)", o), f.path);
+  }
+  if (const TorchDict* opt = f.root.dict_at("optimizer")) return momentum_v1(*opt, f.path);
+  return {};
 }
 
 }  // namespace
 
 void save_checkpoint(const std::string& path, MobileURSONet& model, const CheckpointMeta& meta,
                      torch::optim::Optimizer* optimizer) {
-  torch::serialize::OutputArchive archive;
-  torch::serialize::OutputArchive model_archive;
-  model->save(model_archive);
-  archive.write("model", model_archive);
+  TorchDict root;
+  TorchDict& weights = root.dicts["model"];
+  for (const auto& p : model->named_parameters(true)) weights.tensors.emplace(p.key(), p.value());
+  for (const auto& b : model->named_buffers(true)) weights.tensors.emplace(b.key(), b.value());
+  std::map<std::string, torch::Tensor> momentum;
+  if (optimizer) {
+    auto& state = optimizer->state();
+    const auto& groups = optimizer->param_groups();
+    for (size_t g = 0; g < groups.size(); ++g)
+      for (size_t i = 0; i < groups[g].params().size(); ++i) {
+        auto it = state.find(state_key(groups[g].params()[i]));
+        if (it == state.end()) continue;
+        auto* sgd = dynamic_cast<torch::optim::SGDParamState*>(it->second.get());
+        SQ_CHECK(sgd != nullptr, "cannot write checkpoint '" << path << "': only SGD's optimizer state is saved");
+        if (sgd->momentum_buffer().defined())
+          momentum.emplace(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer",
+                           sgd->momentum_buffer().detach().to(torch::kCPU).contiguous());
+      }
+    root.dicts["optimizer"].tensors = momentum;
+  }
   CheckpointMeta m = meta;
   m.bits = model->bits().to_json();  // the model's own bit widths, whatever the caller passed
-  torch::Tensor optimizer_bytes;
-  if (optimizer) {
-    torch::serialize::OutputArchive opt_archive;
-    optimizer->save(opt_archive);
-    std::string bytes;
-    opt_archive.save_to([&bytes](const void* data, size_t n) {
-      bytes.append(static_cast<const char*>(data), n);
-      return n;
-    });
-    optimizer_bytes = bytes_tensor(bytes);
-    archive.write("optimizer_bytes", optimizer_bytes);
-  }
   // The generator state makes dropout (and anything else drawing from torch's RNG)
   // continue exactly on --resume.
   const torch::Tensor rng = at::detail::getDefaultCPUGenerator().get_state();
-  archive.write("torch_rng", rng);
-  archive.write("meta", c10::IValue(meta_to_json(m, state_fingerprint(model, StateSet::Everything),
-                                                 train_checksum(optimizer_bytes, rng))
-                                        .dump()));
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  root.tensors.emplace("torch_rng", rng);
+  root.strings.emplace(
+      "meta", meta_to_json(m, state_fingerprint(model, StateSet::Everything), train_checksum(momentum, rng)).dump());
   try {
-    archive.save_to(tmp);
+    write_torch_dict(path, root);
   } catch (const c10::Error& e) {
-    std::remove(tmp.c_str());
     SQ_FAIL("cannot write checkpoint '" << path << "': " << e.what_without_backtrace());
   }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  SQ_CHECK(!ec, "cannot rename '" << tmp << "' to '" << path << "': " << ec.message());
 }
 
-CheckpointMeta read_checkpoint_meta(const std::string& path) {
-  return reading(path, [&] {
-    auto archive = open_archive(path);
-    return meta_from_archive(archive, path);
-  });
-}
+CheckpointMeta read_checkpoint_meta(const std::string& path) { return read_file(path).meta; }
 
 LoadedCheckpoint load_checkpoint(const std::string& path) {
-  return reading(path, [&] {
-    auto archive = open_archive(path);
-    LoadedCheckpoint out;
-    out.meta = meta_from_archive(archive, path);
-    // The bit widths recorded with the weights rebuild the same (quantized) model.
-    out.model = MobileURSONet(
-        out.meta.model, BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));
-    torch::serialize::InputArchive model_archive;
-    SQ_CHECK(archive.try_read("model", model_archive), "checkpoint '" << path << "' has no model weights");
-    try {
-      out.model->load(model_archive);
-    } catch (const c10::Error& e) {
-      SQ_FAIL("checkpoint '" << path << "': weights do not match its model config ("
-                             << e.what_without_backtrace() << ")");
-    }
-    // Checkpoints written before the checksum have none; every later one must match it.
-    if (!out.meta.weights_checksum.empty()) {
-      const std::string actual = hex64(state_fingerprint(out.model, StateSet::Everything));
-      SQ_CHECK(actual == out.meta.weights_checksum,
-               "checkpoint '" << path << "': its weights do not match the checksum recorded when it was written ("
-                              << actual << ", recorded " << out.meta.weights_checksum
-                              << "): the file changed after writing; use another checkpoint or retrain");
-    }
-    if (!out.meta.train_checksum.empty()) {
-      const std::string actual = train_checksum(optional_tensor(archive, "optimizer_bytes"), optional_tensor(archive, "torch_rng"));
-      SQ_CHECK(actual == out.meta.train_checksum,
-               "checkpoint '" << path << "': its training state (optimizer, RNG) does not match the checksum recorded "
-                              << "when it was written (" << actual << ", recorded " << out.meta.train_checksum
-                              << "): the file changed after writing; use another checkpoint or retrain");
-    }
-    return out;
-  });
+  const CheckpointFile f = read_file(path);
+  LoadedCheckpoint out;
+  out.meta = f.meta;
+  // The bit widths recorded with the weights rebuild the same (quantized) model.
+  out.model = MobileURSONet(out.meta.model,
+                            BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));
+  const TorchDict* weights = f.root.dict_at("model");
+  SQ_CHECK(weights, "checkpoint '" << path << "' has no model weights");
+  const LoadReport report = load_state_dict(*out.model, weights->flat_tensors(), true, "checkpoint '" + path + "'");
+  SQ_CHECK(report.missing.empty() && report.unexpected.empty(),
+           "checkpoint '" << path << "': weights do not match its model config ("
+                          << (report.missing.empty() ? "" : "missing '" + report.missing[0] + "'")
+                          << (report.missing.empty() || report.unexpected.empty() ? "" : ", ")
+                          << (report.unexpected.empty() ? "" : "unexpected '" + report.unexpected[0] + "'") << ")");
+  // Checkpoints written before the checksum have none; every later one must match it.
+  if (!out.meta.weights_checksum.empty()) {
+    const std::string actual = hex64(state_fingerprint(out.model, StateSet::Everything));
+    SQ_CHECK(actual == out.meta.weights_checksum,
+             "checkpoint '" << path << "': its weights do not match the checksum recorded when it was written ("
+                            << actual << ", recorded " << out.meta.weights_checksum
+                            << "): the file changed after writing; use another checkpoint or retrain");
+  }
+  read_momentum(f);  // its checksum: a damaged training state is found by every load
+  return out;
 }
 
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer) {
-  reading(path, [&] {
-    auto archive = open_archive(path);
-    torch::serialize::InputArchive opt_archive;
-    const torch::Tensor bytes = optional_tensor(archive, "optimizer_bytes");
-    if (bytes.defined()) {
-      const CheckpointMeta meta = meta_from_archive(archive, path);
-      SQ_CHECK(train_checksum(bytes, optional_tensor(archive, "torch_rng")) == meta.train_checksum,
-               "checkpoint '" << path << "': its optimizer state does not match the checksum recorded when it was written");
-      opt_archive.load_from(static_cast<const char*>(bytes.data_ptr()), static_cast<size_t>(bytes.numel()));
-    } else {  // written before the optimizer was stored as bytes
-      SQ_CHECK(archive.try_read("optimizer", opt_archive), "checkpoint '" << path << "' has no optimizer state");
+  const CheckpointFile f = read_file(path);
+  const std::map<std::string, torch::Tensor> momentum = read_momentum(f);
+  SQ_CHECK(f.root.dict_at("optimizer") || f.root.tensors.count("optimizer_bytes"),
+           "checkpoint '" << path << "' has no optimizer state");
+  auto& state = optimizer.state();
+  const auto& groups = optimizer.param_groups();
+  size_t used = 0;
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (size_t i = 0; i < groups[g].params().size(); ++i) {
+      const torch::Tensor& p = groups[g].params()[i];
+      auto it = momentum.find(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer");
+      if (it == momentum.end()) continue;
+      SQ_CHECK(it->second.sizes() == p.sizes(),
+               "checkpoint '" << path << "': momentum buffer " << it->first << " has shape " << it->second.sizes()
+                              << ", its parameter " << p.sizes());
+      auto s = std::make_unique<torch::optim::SGDParamState>();
+      s->momentum_buffer(it->second.to(p.options()).clone());
+      state[state_key(p)] = std::move(s);
+      ++used;
     }
-    optimizer.load(opt_archive);
-    torch::Tensor rng;
-    if (archive.try_read("torch_rng", rng)) {
-      at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle to the global generator
-      std::lock_guard<std::mutex> lock(gen.mutex());
-      gen.set_state(rng);
-    }
-  });
+  SQ_CHECK(used == momentum.size(), "checkpoint '" << path << "': " << momentum.size() - used
+                                                   << " momentum buffers belong to no parameter of the optimizer");
+  if (const torch::Tensor* rng = find_tensor(f.root, "torch_rng")) {
+    at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle to the global generator
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    gen.set_state(*rng);
+  }
 }
 
 uint64_t state_fingerprint(MobileURSONet& model, StateSet which) {

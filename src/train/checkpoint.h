@@ -1,8 +1,12 @@
-// Checkpoints (.pt): a libtorch archive holding the model's parameters and buffers
-// under "model.*", and a JSON string "meta" with everything needed to rebuild the
-// model (ModelConfig, bit-width config, epoch...), so eval/predict/export need no flags.
-// Training state (optimizer, schedule, RNG) is stored alongside under "train.*".
-// Writes are atomic (temp + rename).
+// Checkpoints (.pt, format spacequant.checkpoint/2): a torch.save dict that PyTorch opens
+// with torch.load(f, weights_only=True):
+//   "model"      the state dict (parameters and buffers by name)
+//   "meta"       JSON text with everything needed to rebuild the model (ModelConfig,
+//                bit-width config, epoch, the trainer's state) and two checksums
+//   "optimizer"  SGD's momentum buffers as "<group>.<index>.momentum_buffer"
+//   "torch_rng"  the CPU generator's state
+// Read back by spacequant's bounded torch.save reader only (format 1 files, libtorch
+// archives, too), never by libtorch's TorchScript loader. Writes are atomic.
 #pragma once
 
 #include <cstdint>
@@ -24,6 +28,7 @@ struct CheckpointMeta {
   nlohmann::json train_state;  // trainer's own state (schedule, RNG, best metric...)
   std::string weights_checksum;  // read back: the "weights_fnv1a" written with it ("" if none)
   std::string train_checksum;    // read back: "train_fnv1a", over the optimizer and RNG records
+  std::string format;            // read back: "spacequant.checkpoint/2" (or /1)
 };
 
 void save_checkpoint(const std::string& path, MobileURSONet& model, const CheckpointMeta& meta,
@@ -37,7 +42,7 @@ struct LoadedCheckpoint {
 // Errors name the file when it is missing, unreadable or not a spacequant checkpoint.
 LoadedCheckpoint load_checkpoint(const std::string& path);
 CheckpointMeta read_checkpoint_meta(const std::string& path);
-// Restores the optimizer state saved with the checkpoint (error if none was saved).
+// Restores the SGD state saved with the checkpoint (error if none was saved) and the RNG.
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer);
 
 // FNV-1a over the names and bytes of a model's tensors, in name order. Equal

@@ -17,8 +17,9 @@ uint64_t le(const uint8_t* p, int n) {
   return v;
 }
 
-std::vector<uint8_t> read_at(std::ifstream& in, uint64_t offset, uint64_t n) {
+std::vector<uint8_t> read_at(std::istream& in, uint64_t offset, uint64_t n) {
   std::vector<uint8_t> b(n);
+  in.clear();
   in.seekg(static_cast<std::streamoff>(offset));
   in.read(reinterpret_cast<char*>(b.data()), static_cast<std::streamsize>(n));
   return in ? b : std::vector<uint8_t>();
@@ -32,8 +33,14 @@ constexpr uint64_t kDeflateMaxRatio = 1032;
 }  // namespace
 
 void check_zip_bounds(const std::string& path) {
-  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  std::ifstream in(path, std::ios::binary);
   if (!in) return;  // the reader names a missing file
+  check_zip_bounds(in, path);
+}
+
+void check_zip_bounds(std::istream& in, const std::string& path) {
+  in.seekg(0, std::ios::end);
+  if (!in) return;
   const uint64_t file_size = static_cast<uint64_t>(in.tellg());
   if (file_size < 22) return;
   // The end-of-directory record: in the last 22 + 65535 (comment) bytes.

@@ -4,6 +4,7 @@
 // from elsewhere could otherwise claim terabytes in a few bytes.
 #pragma once
 
+#include <iosfwd>
 #include <string>
 
 namespace sq {
@@ -13,5 +14,7 @@ namespace sq {
 // another method, or lies outside the file. A file without a zip directory is left to
 // the archive reader's own error.
 void check_zip_bounds(const std::string& path);
+// The same for an archive read from a stream (e.g. held in memory); `name` names it.
+void check_zip_bounds(std::istream& in, const std::string& name);
 
 }  // namespace sq

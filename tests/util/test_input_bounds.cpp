@@ -1,4 +1,5 @@
-// The bound checks that run before libtorch's readers, and checked JSON numbers.
+// The zip bound check that runs before libtorch's zip reader, and checked JSON numbers.
+// (The unpickler's own bounds: tests/models/test_torch_save.cpp.)
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
@@ -7,7 +8,6 @@
 #include "support/test_support.h"
 #include "util/fs.h"
 #include "util/json_number.h"
-#include "util/pickle_bounds.h"
 #include "util/zip_bounds.h"
 
 namespace {
@@ -28,20 +28,6 @@ TEST(ZipBounds, AcceptsTorchSaveAndRefusesAClaimedSizeBeyondTheFile) {
   const std::string e = sq::test::error_of([&] { sq::check_zip_bounds(path); });
   EXPECT_NE(e.find("claims.pt"), std::string::npos) << e;
   EXPECT_NE(e.find("refused"), std::string::npos) << e;
-}
-
-TEST(PickleBounds, RefusesALengthPastTheEndAndAnUnknownOpcode) {
-  const uint8_t ok[] = {0x80, 2, 'X', 2, 0, 0, 0, 'h', 'i', '.'};
-  EXPECT_NO_THROW(sq::check_pickle_bounds(ok, sizeof ok, "p"));
-  const uint8_t huge[] = {0x80, 2, 'X', 0xff, 0xff, 0xff, 0x7f, '.'};
-  EXPECT_NE(sq::test::error_of([&] { sq::check_pickle_bounds(huge, sizeof huge, "p"); }).find("claims 2147483647 bytes"),
-            std::string::npos);
-  const uint8_t unknown[] = {0x80, 2, 0xfe, '.'};
-  EXPECT_NE(sq::test::error_of([&] { sq::check_pickle_bounds(unknown, sizeof unknown, "p"); }).find("unknown opcode"),
-            std::string::npos);
-  const uint8_t no_stop[] = {0x80, 2, 'N'};
-  EXPECT_NE(sq::test::error_of([&] { sq::check_pickle_bounds(no_stop, sizeof no_stop, "p"); }).find("without STOP"),
-            std::string::npos);
 }
 
 TEST(JsonNumber, IntegersOnlyInsideTheTypeAndFiniteDoubles) {
