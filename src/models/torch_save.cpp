@@ -559,9 +559,10 @@ class Pickler {
     auto add = [&](const std::string& k, std::function<void()> f) {
       SQ_CHECK(items.emplace(k, std::move(f)).second, "torch.save dict: key '" << k << "' is used twice");
     };
-    for (const auto& [k, t] : d.tensors) add(k, [this, &t] { tensor(t); });
-    for (const auto& [k, s] : d.strings) add(k, [this, &s] { str(s); });
-    for (const auto& [k, sub] : d.dicts) add(k, [this, &sub] { dict(sub); });
+    // (pairs, not structured bindings: C++17 lambdas cannot capture those)
+    for (const auto& kv : d.tensors) add(kv.first, [this, &kv] { tensor(kv.second); });
+    for (const auto& kv : d.strings) add(kv.first, [this, &kv] { str(kv.second); });
+    for (const auto& kv : d.dicts) add(kv.first, [this, &kv] { dict(kv.second); });
     SQ_CHECK(d.others.empty(), "torch.save dict: values of other types cannot be written");
     if (items.empty()) return;
     out += '(';  // MARK

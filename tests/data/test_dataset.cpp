@@ -4,7 +4,9 @@
 #include <functional>
 #include <set>
 
+#include "support/doc_examples.h"
 #include "support/test_support.h"
+#include "data/camera.h"
 #include "data/dataset.h"
 #include "data_test_util.h"
 #include "util/error.h"
@@ -287,4 +289,23 @@ TEST(Split, JsonRoundTripAndUnknownFilename) {
   bad = j;
   bad.erase("train");
   EXPECT_THAT(sq::test::error_of([&] { sq::split_from_json(bad, ds, "run/split.json"); }), HasSubstr("'train'"));
+}
+
+// The examples of docs/data.md, read by the real readers.
+TEST(Dataset, TheDocumentedExamplesRead) {
+  const auto labels = sq::read_label_file(sq::test::doc_example("data.md", "train.json"), "/images");
+  ASSERT_EQ(labels.size(), 2u);
+  EXPECT_EQ(labels[0].filename, "img000001.jpg");
+  EXPECT_EQ(labels[0].image_path, "/images/img000001.jpg");
+  EXPECT_TRUE(labels[0].has_label);
+  EXPECT_DOUBLE_EQ(labels[0].pose.q.w(), 0.5);
+  EXPECT_DOUBLE_EQ(labels[0].pose.q.x(), -0.5);
+  EXPECT_DOUBLE_EQ(labels[1].pose.t.z(), 11.5);
+  const sq::Camera c = sq::load_camera_json(sq::test::doc_example("data.md", "camera.json"));
+  const sq::Camera speed = sq::Camera::speed();
+  EXPECT_EQ(c.width, 1920);
+  EXPECT_EQ(c.height, 1200);
+  EXPECT_NEAR(c.fx, speed.fx, 0.01);  // the documented camera is SPEED's
+  EXPECT_DOUBLE_EQ(c.cx, 960);
+  EXPECT_EQ(c.dist.size(), 5u);
 }

@@ -1,8 +1,12 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <array>
+#include <vector>
+
 #include "quant/bitwidth_config.h"
 #include "quant/fpga_spacepose_format.h"
+#include "support/doc_examples.h"
 #include "support/test_support.h"
 #include "util/fs.h"
 
@@ -118,9 +122,23 @@ TEST(BitWidthConfig, NotJsonFileNamesIt) {
 
 // The paper's mixed-precision map as the FPGA-SpacePose repository stores it
 // (experiments/train/mobile_urso_mpq_240_240/model/bit_width.json there).
+// The paper's own file, as docs/bitwidth-config.md shows it.
 TEST(FpgaSpacePoseBits, ThePapersOwnFileIsThePaperPreset) {
-  const auto c = sq::BitWidthConfig::load(SPACEQUANT_SOURCE_DIR "/tests/quant/data/fpga_spacepose_mpq_bit_width.json", table());
+  const auto c = sq::BitWidthConfig::load(sq::test::doc_example("bitwidth-config.md", "bits_fpga_spacepose.json"), table());
   EXPECT_EQ(c.to_json(), sq::BitWidthConfig::preset("paper", table()).to_json());
+}
+
+// The spacequant form's example of docs/bitwidth-config.md: layer by name and by index
+// over the default.
+TEST(BitWidthConfig, TheDocumentedExampleReads) {
+  const auto c = sq::BitWidthConfig::load(sq::test::doc_example("bitwidth-config.md", "bits_mixed.json"), table());
+  const std::vector<std::array<int, 3>> expected = {{0, 4, 4}, {7, 3, 8}, {1, 8, 8}, {51, 8, 8}};  // layer, w, a
+  for (const auto& [layer, w, a] : expected) {
+    EXPECT_EQ(c.layer(layer).weight_bits, w) << layer;
+    EXPECT_EQ(c.layer(layer).act_bits, a) << layer;
+  }
+  EXPECT_EQ(c.input_bits(), 8);
+  EXPECT_EQ(c.shared_act_bits(), 8);
 }
 
 TEST(FpgaSpacePoseBits, RoundTripsEveryLayerAndReadsTheInt8FormWithHeadKeys) {

@@ -11,7 +11,9 @@
 #include <thread>
 
 #include "models/layer_table.h"
+#include "sensitivity/results.h"
 #include "sensitivity/sweep.h"
+#include "support/doc_examples.h"
 #include "sweep_fixture.h"
 #include "train/checkpoint.h"
 #include "util/fs.h"
@@ -141,4 +143,20 @@ TEST(Sweep, BadArgumentsNameTheValue) {
   EXPECT_THAT(error_of([&] { sq::parse_shard("2/2", &i, &n); }), ::testing::HasSubstr("'2/2'"));
   EXPECT_EQ(sq::parse_layer_list("3,0-2,3", 52), (std::vector<int>{3, 0, 1, 2}));
   EXPECT_EQ(sq::shard_layers({0, 1, 2, 3, 4}, 1, 2), (std::vector<int>{1, 3}));
+}
+
+// The rows of docs/sensitivity.md, read by the real reader.
+TEST(SweepResults, TheDocumentedExampleReads) {
+  const auto rows = sq::read_sweep_results(sq::test::doc_example("sensitivity.md", "results.jsonl"));
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_TRUE(rows[0].is_baseline());
+  EXPECT_EQ(rows[0].method, "qat");
+  EXPECT_DOUBLE_EQ(rows[0].esa_score, 0.7356);
+  EXPECT_EQ(rows[1].layer, 50);
+  EXPECT_EQ(rows[1].probe, "weight:1");
+  EXPECT_EQ(rows[1].params, 307200);
+  EXPECT_EQ(rows[2].method, "hessian");
+  ASSERT_EQ(rows[2].predicted_delta.size(), 8u);
+  EXPECT_DOUBLE_EQ(rows[2].predicted_delta.at(1), 1.07);
+  EXPECT_DOUBLE_EQ(rows[2].delta_std, 0.12);
 }
