@@ -22,6 +22,7 @@
 #include "models/ursonet.h"
 #include "quant/bitwidth_config.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "sensitivity/results.h"
 #include "study/study.h"
 #include "train/checkpoint.h"
@@ -87,7 +88,7 @@ void export_tiny_graph(const std::string& seed_path) {
   c.ori_bins = 4;
   c.image_h = c.image_w = 32;
   torch::manual_seed(3);
-  MobileURSONet m(c, BitWidthConfig::preset("paper", LayerTable::build(c)));
+  MobileURSONet m = make_ursonet(c, BitWidthConfig::preset("paper", LayerTable::build(c)));
   m->train();
   start_calibration(*m);
   {
@@ -110,7 +111,7 @@ void write_tiny_checkpoint(const std::string& path) {
   meta.model.image_h = meta.model.image_w = 32;
   const auto bits = BitWidthConfig::preset("w4a4", LayerTable::build(meta.model));
   meta.bits = bits.to_json();
-  MobileURSONet m(meta.model, bits);
+  MobileURSONet m = make_ursonet(meta.model, bits);
   save_checkpoint(path, m, meta);
 }
 

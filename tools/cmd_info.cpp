@@ -1,4 +1,4 @@
-// spacequant info: the layer table of Mobile-URSONet's backbone (SPEC section 3), or
+// spacequant info: the layer table of Mobile-URSONet's backbone (docs/model.md), or
 // with --checkpoint what a checkpoint holds (loaded, its weight checksum checked).
 #include <cxxopts.hpp>
 #include <iostream>

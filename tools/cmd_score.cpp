@@ -1,5 +1,5 @@
 // spacequant score --pred FILE.csv --labels FILE.json [--json OUT]: ESA metrics of a
-// Kelvins submission against a SPEED label file (SPEC section 4).
+// Kelvins submission against a SPEED label file (docs/model.md).
 #include <cstdio>
 #include <nlohmann/json.hpp>
 

@@ -10,8 +10,9 @@
 
 #include "data/dataset.h"
 #include "data/loader.h"
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "models/ursonet.h"
+#include "quant/quantized_ursonet.h"
 #include "train/distributed.h"
 #include "train/loss.h"
 #include "train/orientation.h"
@@ -73,7 +74,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
   const BitWidthConfig bits = BitWidthConfig::load(c.bits, LayerTable::build(mc));
 
   if (c.what == "train-step") {
-    MobileURSONet model(mc, bits);
+    MobileURSONet model = make_ursonet(mc, bits);
     model->train();
     OrientationBins bins(c.ori_bins);
     auto q = torch::randn({c.batch, 4});
@@ -90,7 +91,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
     });
   }
   if (c.what == "infer") {
-    MobileURSONet model(mc, bits);
+    MobileURSONet model = make_ursonet(mc, bits);
     model->eval();
     torch::NoGradGuard g;
     // fake-quant: training's forward, which evaluation no longer uses (the baseline the
@@ -106,7 +107,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
       return time_steps(c, [&] { model->heads(exact.features(images)); });
     }
     SQ_CHECK(model->quantized(), "bench infer --engine int needs --bits of a quantized config");
-    const IntegerBackbone integer(*model, parse_integer_path(c.int_path));
+    const IntGraphBackbone integer(*model, parse_integer_path(c.int_path));
     return time_steps(c, [&] { model->heads(integer.features(images)); });
   }
   if (c.what == "loader") {
@@ -135,7 +136,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
     // torchrun / srun. Gloo's ring moves 2 (N - 1) / N of the bytes through each rank.
     Distributed& dist = Distributed::instance();
     SQ_CHECK(dist.active(), "bench allreduce: launch it with two or more processes (torchrun or srun)");
-    MobileURSONet model(mc, bits);
+    MobileURSONet model = make_ursonet(mc, bits);
     GradientReducer reducer(dist, model->parameters(true));
     auto j = time_steps(c, [&] {
       torch::Tensor sum = torch::zeros({});

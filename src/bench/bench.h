@@ -1,4 +1,4 @@
-// Benchmarks (SPEC section 9): warm-up, then repeated timed steps; one JSON object
+// Benchmarks (bench/README.md): warm-up, then repeated timed steps; one JSON object
 // {"what", "bits", "engine", "int_path", "batch", "image_size", "threads", "steps", "median_s", "min_s",
 //  "max_s", "images_per_s", "peak_rss_mb", "allocator"}. Speed is measured here, never asserted.
 #pragma once

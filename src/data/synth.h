@@ -1,4 +1,4 @@
-// Synthetic SPEED-layout dataset (`spacequant synth`, SPEC section 2).
+// Synthetic SPEED-layout dataset (`spacequant synth`, docs/data.md).
 //
 // A Tango-like spacecraft (body box, one solar panel on a boom on +x, three antennas
 // of different lengths, a bright star-tracker block; 7 boxes, 42 faces, 84 triangles,

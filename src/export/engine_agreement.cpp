@@ -5,7 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "quant/exact_backbone.h"
 
 namespace sq {
@@ -40,7 +40,7 @@ EngineAgreement measure_agreement(MobileURSONetImpl& model, DataLoader& loader) 
   torch::NoGradGuard no_grad;
   model.eval();
   const ExactBackbone exact(model);
-  const IntegerBackbone integer(model);
+  const IntGraphBackbone integer(model);
   EngineAgreement a;
   loader.start_epoch(0);
   Batch b;

@@ -1,6 +1,6 @@
 // How a quantized model's evaluations agree, value by value over a dataset:
 //   exact      its one definition (quant/exact_backbone.h), what eval reports;
-//   integer    the export's streamlined integer graph (export/integer_backbone.h): must
+//   integer    the export's streamlined integer graph (export/int_graph_backbone.h): must
 //              equal exact on every code of every value;
 //   fake-quant training's float32 forward: measured, allowed to differ (a value within
 //              float32 rounding of a code boundary can land on its other side).

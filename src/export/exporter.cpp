@@ -14,6 +14,7 @@
 #include "export/int_format.h"
 #include "export/passes.h"
 #include "export/qonnx.h"
+#include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
 #include "util/error.h"
 #include "util/fs.h"
@@ -103,7 +104,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   }
   write_json_atomic(join_path(dir.path(), "export.json"),
                     {{"checkpoint", o.checkpoint},
-                     {"bits", loaded.model->bits().to_json()},
+                     {"bits", model_bits(*loaded.model).to_json()},
                      {"image_size", {loaded.meta.model.image_h, loaded.meta.model.image_w}},
                      {"formats", formats},
                      {"backbone_only", o.backbone_only},

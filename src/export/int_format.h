@@ -1,6 +1,6 @@
 // `export --format int`: the streamlined integer graph as DIR/graph.json plus one .npy
-// file per array (integer weights, thresholds, scales, float heads), the README's
-// "Integer graph format" section documents every field. read_int_graph() loads it back
+// file per array (integer weights, thresholds, scales, float heads); docs/integer-graph.md
+// documents every field. read_int_graph() loads it back
 // into the engine, so what is run can be exactly what was written.
 #pragma once
 

@@ -1,4 +1,4 @@
-// `export --format qonnx`: the Brevitas-style graph of SPEC section 8 as an ONNX model
+// `export --format qonnx`: the Brevitas-style graph (docs/export.md) as an ONNX model
 // (opset 11, IR 7) through libonnx's protobuf classes. Weights stay float with their
 // per-channel Quant / BipolarQuant (scale [OC,1,1,1]); activations are Relu -> Quant
 // (unsigned) or Quant (signed, the shared block quantizers); batch norm stays a

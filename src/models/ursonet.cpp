@@ -2,21 +2,16 @@
 
 #include <torch/torch.h>
 
-#include "models/backbone.h"
-#include "quant/quant_backbone.h"
 #include "util/error.h"
 
 namespace sq {
 
 MobileURSONetImpl::MobileURSONetImpl(const ModelConfig& config)
-    : MobileURSONetImpl(config, BitWidthConfig::preset("float", LayerTable::build(config))) {}
+    : MobileURSONetImpl(config, float_backbone_parts(), std::any()) {}
 
-MobileURSONetImpl::MobileURSONetImpl(const ModelConfig& config, const BitWidthConfig& bits)
-    : config_(config), table_(LayerTable::build(config)), bits_(bits) {
-  SQ_CHECK(bits.layers().size() == table_.layers().size(),
-           "bit-width config has " << bits.layers().size() << " layers, the model " << table_.layers().size());
-  features = register_module("features", build_backbone(table_, bits.is_float() ? float_backbone_parts()
-                                                                                 : quant_backbone_parts(bits)));
+MobileURSONetImpl::MobileURSONetImpl(const ModelConfig& config, const BackboneParts& parts, std::any variant)
+    : config_(config), table_(LayerTable::build(config)), variant_(std::move(variant)) {
+  features = register_module("features", build_backbone(table_, parts));
   const int c = table_.feature_channels();
   const int n = config_.ori_bins;
   pos = register_module("pos", torch::nn::Sequential(torch::nn::Linear(c, 3)));

@@ -1,4 +1,4 @@
-// Per-tensor activation quantizer (SPEC section 5):
+// Per-tensor activation quantizer (docs/quantization.md):
 //   unsigned (after ReLU, which it replaces): q = clamp(round(x/s), 0, 2^b - 1);
 //   signed (the shared block quantizers):     q = clamp(round(x/s), -2^(b-1), 2^(b-1) - 1).
 // The scale is learned (LSQ gradient, STE to x) and initialized by calibration over the

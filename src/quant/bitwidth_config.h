@@ -1,4 +1,4 @@
-// Per-layer bit widths (SPEC section 5): one BitWidthConfig drives the quantized model,
+// Per-layer bit widths (docs/bitwidth-config.md): one BitWidthConfig drives the quantized model,
 // the sensitivity sweep, the allocator and the exporter. JSON, human-edited, versioned:
 //   {"format": "spacequant.bitwidths/1", "input_bits": 8,
 //    "default": {"weight_bits": 8, "act_bits": 8}, "shared_act_bits": 8,

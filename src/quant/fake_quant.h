@@ -1,4 +1,4 @@
-// Fake quantization primitives (SPEC section 5), shared by every quantizer:
+// Fake quantization primitives (docs/quantization.md), shared by every quantizer:
 //   q = clamp(round(x / s), qmin, qmax), x^ = q s, round half to even.
 // Gradients are the straight-through estimator with LSQ's scale gradient:
 //   dx^/dx = 1 inside [qmin, qmax] (after x / s), 0 outside;

@@ -1,4 +1,4 @@
-// The quantized twin of the MobileNetV2 backbone (SPEC section 5), built by the same
+// The quantized twin of the MobileNetV2 backbone (docs/quantization.md), built by the same
 // build_backbone() from the same LayerTable, with these parts:
 //   conv  -> QuantConv2d (weight quantizer; features.0.0 also quantizes the input
 //            pixels, features.18.0 its input with the last shared signed quantizer);

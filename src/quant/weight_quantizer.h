@@ -1,4 +1,4 @@
-// Per-output-channel symmetric weight quantizer (SPEC section 5), as Brevitas':
+// Per-output-channel symmetric weight quantizer (docs/quantization.md), as Brevitas':
 //   b >= 2: s_c = max|w_c| / (2^(b-1) - 1) (mode `stats`, recomputed every step, the
 //           gradient flows through the max as in Brevitas) or a learned s_c (mode
 //           `learned`, initialized from the stats, LSQ gradient); narrow range, zero point 0.

@@ -7,6 +7,7 @@
 
 #include "quant/module_index.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "quant/weight_quantizer.h"
 #include "train/checkpoint.h"
 #include "train/loss.h"
@@ -125,7 +126,7 @@ PtqProbe::PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base) : impl_
   m.device = parse_device(c.device);
   LoadedCheckpoint init = load_checkpoint(c.init);
   m.model = model_of(c, init.meta);
-  m.reference = MobileURSONet(m.model, base);
+  m.reference = make_ursonet(m.model, base);
   const bool scales = copy_weights(m.reference, init.model, c.init, QuantizerStates::Always);
   m.reference->to(m.device);
   if (!scales) {  // a Float32 init: calibrate the int8 model first, as QAT would
@@ -139,7 +140,7 @@ PtqProbe::~PtqProbe() = default;
 
 SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
   Impl& m = *impl_;
-  MobileURSONet model(m.model, bits);
+  MobileURSONet model = make_ursonet(m.model, bits);
   copy_weights(model, m.reference, m.c.init, QuantizerStates::Always);
   model->to(m.device);
   {
@@ -148,7 +149,7 @@ SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
     ModuleIndex idx(*model);
     for (const auto& l : model->table().layers()) {
       if (l.role == LayerRole::Project) continue;  // its output goes to the shared quantizer
-      const int ref_bits = m.reference->bits().layer(l.index).act_bits, new_bits = bits.layer(l.index).act_bits;
+      const int ref_bits = model_bits(*m.reference).layer(l.index).act_bits, new_bits = bits.layer(l.index).act_bits;
       if (ref_bits == new_bits) continue;
       auto& q = idx.get<ActQuantizerImpl>(act_quant_name(l));
       q.scale_tensor().mul_(((1 << ref_bits) - 1.0) / ((1 << new_bits) - 1.0));

@@ -1,4 +1,4 @@
-// Sweep results (SPEC section 7): one JSON line per finished run in DIR/results.jsonl.
+// Sweep results (docs/sensitivity.md): one JSON line per finished run in DIR/results.jsonl.
 // Appends take an exclusive lock and write the whole line in one write() + fsync, so
 // concurrent shards never interleave and a killed process loses at most its own
 // unfinished line, which readers skip.

@@ -13,7 +13,7 @@
 #include "export/hls/layer_cost.h"
 #include "export/hls/csim.h"
 #include "export/engine_agreement.h"
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "quant/fpga_spacepose_format.h"
@@ -280,7 +280,7 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   for (const auto& [name, run] : runs)
     rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
   LoadedCheckpoint loaded = load_checkpoint(p.best("allocated"));
-  auto integer = std::make_shared<IntegerBackbone>(*loaded.model);
+  auto integer = std::make_shared<IntGraphBackbone>(*loaded.model);
   rows.push_back(metrics_row("allocated, integer engine", p.best("allocated"), "int",
                              evaluate_checkpoint(c, p.best("allocated"),
                                                  [integer](const torch::Tensor& x) { return integer->features(x); })));

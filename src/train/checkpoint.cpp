@@ -7,6 +7,7 @@
 #include "models/state_dict.h"
 #include "models/torch_save.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
@@ -193,7 +194,7 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
     root.dicts["optimizer"].tensors = momentum;
   }
   CheckpointMeta m = meta;
-  m.bits = model->bits().to_json();  // the model's own bit widths, whatever the caller passed
+  m.bits = model_bits(*model).to_json();  // the model's own bit widths, whatever the caller passed
   // The generator state makes dropout (and anything else drawing from torch's RNG)
   // continue exactly on --resume.
   const torch::Tensor rng = at::detail::getDefaultCPUGenerator().get_state();
@@ -214,7 +215,7 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
   LoadedCheckpoint out;
   out.meta = f.meta;
   // The bit widths recorded with the weights rebuild the same (quantized) model.
-  out.model = MobileURSONet(out.meta.model,
+  out.model = make_ursonet(out.meta.model,
                             BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));
   const TorchDict* weights = f.root.dict_at("model");
   SQ_CHECK(weights, "checkpoint '" << path << "' has no model weights");

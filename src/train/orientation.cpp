@@ -41,7 +41,7 @@ Eigen::Quaterniond markley_eigenvector(const double* a) {
 //   difference (or sum) of yaw and roll matters, so the yaw = -180 row with all roll
 //   values already covers that circle.
 // Counted as a union: 2N^2 - N (yaw or roll end) + 2(N-2)(N-1) (gimbal lock, not yet
-// counted) = 204 / 496 / 916 for N = 8 / 12 / 16, the counts SPEC section 4 states.
+// counted) = 204 / 496 / 916 for N = 8 / 12 / 16, the counts the paper's bin layout gives.
 OrientationBins::OrientationBins(int n, double smooth) : n_(n) {
   SQ_CHECK(n >= 2, "orientation bins: the number of bins per axis (ori_bins) must be >= 2, got " << n);
   SQ_CHECK(smooth > 0 && std::isfinite(smooth),

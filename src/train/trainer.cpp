@@ -13,6 +13,7 @@
 
 #include "quant/exact_backbone.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
 #include "train/loss.h"
@@ -217,7 +218,7 @@ std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const Tr
 
 bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which) {
   torch::NoGradGuard g;
-  const bool same_bits = dst->bits().to_json() == src->bits().to_json();
+  const bool same_bits = model_bits(*dst).to_json() == model_bits(*src).to_json();
   const bool with_quantizers =
       dst->quantized() && src->quantized() && (which == QuantizerStates::Always || same_bits);
   auto copy = [&](torch::OrderedDict<std::string, torch::Tensor> to,
@@ -440,7 +441,7 @@ TrainResult train(const TrainConfig& requested) {
   // On --resume the model (bit widths included) comes from last.pt.
   LoadedCheckpoint last;
   if (c.resume) last = load_checkpoint(last_path);
-  MobileURSONet model = c.resume ? last.model : MobileURSONet(c.model, *bits);
+  MobileURSONet model = c.resume ? last.model : make_ursonet(c.model, *bits);
   bool scales_ready = !model->quantized() || c.resume;
   if (!c.init.empty() && !c.resume) {
     scales_ready = copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits) || scales_ready;
@@ -580,7 +581,7 @@ TrainResult train(const TrainConfig& requested) {
 
     CheckpointMeta meta;
     meta.model = c.model;
-    meta.bits = model->bits().to_json();
+    meta.bits = model_bits(*model).to_json();
     meta.epoch = epoch + 1;
     nlohmann::json history = nlohmann::json::array();
     for (const auto& r : result.history) history.push_back(metrics_record(r));

@@ -23,7 +23,7 @@ struct TrainConfig {
   std::string data;      // ROOT[:DOMAIN]
   std::string out;       // run directory
   std::string init;      // optional checkpoint to start from
-  std::string bits = "float";  // bit-width preset or JSON path (SPEC section 5); not float = QAT
+  std::string bits = "float";  // bit-width preset or JSON path (docs/bitwidth-config.md); not float = QAT
   int calib_steps = 8;   // QAT: batches that initialize the activation scales
   std::string calibration = "mse";  // QAT: how (quant/act_quantizer.h): mse or percentile
   ModelConfig model;     // width, ori bins, image size
@@ -99,7 +99,7 @@ TrainResult train(const TrainConfig& c);
 // Evaluation without augmentation; `predictions` (optional) receives one pose per image.
 // A quantized model's backbone runs its exact evaluation (quant/exact_backbone.h), a
 // Float32 model its forward. `backbone` (optional) replaces either, e.g. by the integer
-// graph (export/integer_backbone.h) or the HLS C simulation; the model's float heads run
+// graph (export/int_graph_backbone.h) or the HLS C simulation; the model's float heads run
 // on its output.
 using BackboneFn = std::function<torch::Tensor(const torch::Tensor& images)>;
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,

@@ -15,6 +15,7 @@
 #include <regex>
 #include <thread>
 
+#include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
@@ -104,7 +105,7 @@ struct UpdateDistance {
 UpdateDistance update_distance(const std::string& ckpt_a, const std::string& ckpt_b, uint64_t seed) {
   auto a = sq::load_checkpoint(ckpt_a).model, b = sq::load_checkpoint(ckpt_b).model;
   torch::manual_seed(seed);  // the runs' --seed: the weights both started from
-  sq::MobileURSONet init(a->config(), a->bits());
+  sq::MobileURSONet init = sq::make_ursonet(a->config(), sq::model_bits(*a));
   auto pb = b->named_parameters(true), pi = init->named_parameters(true);
   double diff = 0, norm = 0;
   for (const auto& p : a->named_parameters(true)) {

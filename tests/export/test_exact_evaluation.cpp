@@ -12,7 +12,7 @@
 
 #include "export/engine_agreement.h"
 #include "export/from_model.h"
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "export/passes.h"
 #include "quant/exact_backbone.h"
 #include "support/quant_models.h"
@@ -34,8 +34,8 @@ void expect_exact_equals_integer(const std::string& what, int batches, int batch
   const auto c = small_config();
   auto m = model_for(what, c);
   const sq::ExactBackbone exact(*m);
-  const sq::IntegerBackbone integer(*m);
-  const sq::IntegerBackbone reference(*m, sq::IntegerPath::Reference);
+  const sq::IntGraphBackbone integer(*m);
+  const sq::IntGraphBackbone reference(*m, sq::IntegerPath::Reference);
   std::vector<sq::CodeDifference> integer_diff, fake_diff;
   int64_t fake_images = 0, images = 0;
   std::vector<torch::Tensor> outputs, positions;
@@ -106,7 +106,7 @@ TEST(ExactEvaluation, InputsOnAndNextToCodeBoundaries) {
   for (int64_t i = 0; i < x.numel(); ++i) p[i] = values[(i * 7 + i / per_image) % values.size()];
   sq::CodeTrace te, ti;
   const sq::QuantTensor e = sq::ExactBackbone(*m).codes(x, &te);
-  const sq::QuantTensor i = sq::IntegerBackbone(*m).codes(x, &ti);
+  const sq::QuantTensor i = sq::IntGraphBackbone(*m).codes(x, &ti);
   std::vector<sq::CodeDifference> d;
   sq::accumulate_differences(te, ti, d);
   EXPECT_EQ(sq::total_differing(d), 0);

@@ -16,7 +16,7 @@
 #include "export/exporter.h"
 #include "export/from_model.h"
 #include "export/int_format.h"
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "export/npy.h"
 #include "export/passes.h"
 #include "export/qonnx.h"
@@ -189,8 +189,8 @@ TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*m));
   const std::string dir = fresh("sq_int_graph");
   sq::write_int_graph(g, dir);
-  const sq::IntegerBackbone from_files(sq::read_int_graph(dir));
-  const sq::IntegerBackbone from_model(*m);
+  const sq::IntGraphBackbone from_files(sq::read_int_graph(dir));
+  const sq::IntGraphBackbone from_model(*m);
   const auto x = pixels(2, c, 4);
   const auto a = from_files.codes(x), b = from_model.codes(x);
   EXPECT_EQ(a.scale, b.scale);

@@ -10,7 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "export/from_model.h"
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 #include "export/passes.h"
 #include "quant/exact_backbone.h"
 #include "support/quant_models.h"
@@ -108,7 +108,7 @@ TEST(IntegerGraph, DatatypesOfASmallGraphAsComputedByHand) {
   EXPECT_TRUE(q1.mt.thresholds.increasing[0]);
   for (const auto& n : g.nodes) EXPECT_NE(n.op, sq::OpType::BatchNorm);
 
-  sq::IntegerEngine engine(g);
+  sq::IntGraphEngine engine(g);
   EXPECT_FALSE(engine.wide_accumulator("c1"));
   const float image[2] = {200.0f / 255, 10.0f / 255};
   // c1: 3*200 - 2*10 = 580 -> round(4.549) = 5 (UINT4); 210 -> round(1.647) = 2.
@@ -121,7 +121,7 @@ TEST(IntegerGraph, DatatypesOfASmallGraphAsComputedByHand) {
 TEST(IntegerGraph, PassesRefuseWhatTheyCannotLower) {
   sq::ExportGraph g = hand_graph();
   EXPECT_NE(error_of([&] { sq::infer_datatypes(g); }).find("batch norm 'c1.bn'"), std::string::npos);
-  EXPECT_NE(error_of([&] { sq::IntegerEngine e(g); }).find("not streamlined"), std::string::npos);
+  EXPECT_NE(error_of([&] { sq::IntGraphEngine e(g); }).find("not streamlined"), std::string::npos);
   // A conv on the float input has no integer codes to work on.
   sq::ExportGraph f;
   f.values["input"] = sq::Value{"input", {2, 1, 1}};
@@ -135,14 +135,14 @@ TEST(IntegerGraph, PassesRefuseWhatTheyCannotLower) {
 // sorted thresholds, and every value (accumulators too) inside its datatype.
 void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, const std::string& what) {
   SCOPED_TRACE(what);
-  const sq::IntegerBackbone integer(*m);  // the fast path
-  const sq::IntegerBackbone reference(*m, sq::IntegerPath::Reference);
+  const sq::IntGraphBackbone integer(*m);  // the fast path
+  const sq::IntGraphBackbone reference(*m, sq::IntegerPath::Reference);
   ASSERT_EQ(integer.path(), sq::IntegerPath::Fast);
   const auto x = pixels(3, c, 5);
   sq::CodeTrace exact_trace, fast_trace;
   const sq::QuantTensor ref = sq::ExactBackbone(*m).codes(x, &exact_trace);
   EXPECT_GT(std::get<0>(torch::_unique(ref.codes)).numel(), 3);  // many distinct codes: not a constant model
-  const sq::FastIntegerEngine float64(integer.engine().graph(), /*force_float64=*/true);
+  const sq::FastIntGraphEngine float64(integer.engine().graph(), /*force_float64=*/true);
   const std::vector<std::pair<std::string, sq::QuantTensor>> runs = {
       {"fast", integer.codes(x, &fast_trace)},
       {"reference", reference.codes(x)},
@@ -246,7 +246,7 @@ namespace {
 // A conv whose accumulator exceeds 2^24 (600 inputs x 127 x 255) runs in float64, and a
 // 255-level MultiThreshold whose requantizer does not match its thresholds (a = b = 0)
 // is detected and counted by searching the thresholds: still the reference's codes.
-TEST(FastIntegerEngine, WideAccumulatorsAndAWrongEstimateStayExact) {
+TEST(FastIntGraphEngine, WideAccumulatorsAndAWrongEstimateStayExact) {
   sq::ExportGraph g;
   const int64_t inputs = 600;
   g.values["input"] = sq::Value{"input", {inputs, 3, 2}};
@@ -259,19 +259,19 @@ TEST(FastIntegerEngine, WideAccumulatorsAndAWrongEstimateStayExact) {
   sq::ExportGraph s = sq::streamline(g);
   EXPECT_GT(s.value("c1").type.bits, 25) << s.value("c1").type.name();
 
-  const sq::FastIntegerEngine fast(s);
+  const sq::FastIntGraphEngine fast(s);
   EXPECT_TRUE(fast.float64_conv("c1"));
   for (auto& n : s.nodes)
     if (n.op == sq::OpType::MultiThreshold) {
       std::fill(n.mt.requant.a.begin(), n.mt.requant.a.end(), 0.0);
       std::fill(n.mt.requant.b.begin(), n.mt.requant.b.end(), 0.0);
     }
-  const sq::FastIntegerEngine no_hint(s);
+  const sq::FastIntGraphEngine no_hint(s);
   // Its levels fall on exact ties ((k + 0.5) * 76,500): the multiply-add form rounds some
   // of them the other way, the requantizer's own form does not.
   EXPECT_EQ(fast.threshold_form("q1"), "divide");
   EXPECT_EQ(no_hint.threshold_form("q1"), "search");  // a = b = 0 does not match the thresholds
-  const sq::IntegerEngine reference(s);
+  const sq::IntGraphEngine reference(s);
 
   torch::manual_seed(4);
   auto x = torch::randint(0, 256, {4, inputs, 3, 2}).to(torch::kFloat) / 255;

@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "helpers.h"
@@ -203,4 +205,21 @@ TEST(SyncableBatchNorm, WithAOneProcessSumItIsTorchBatchNorm) {
   s->eval();
   t->eval();
   EXPECT_TRUE(torch::allclose(s->forward(x), t->forward(x), 1e-5, 1e-6));
+}
+
+// Data flows one way: quantization wraps the model (quant/quantized_ursonet.h), so no
+// file of src/models/ includes src/quant/.
+TEST(Architecture, ModelsDoNotIncludeQuant) {
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(std::string(SPACEQUANT_SOURCE_DIR) + "/src/models")) {
+    std::ifstream in(entry.path());
+    std::string line;
+    int n = 0;
+    while (std::getline(in, line)) {
+      ++n;
+      EXPECT_EQ(line.find("#include \"quant/"), std::string::npos) << entry.path().string() << ":" << n << ": " << line;
+    }
+    ++files;
+  }
+  EXPECT_GE(files, 10);
 }

@@ -9,6 +9,7 @@
 #include "quant/exact_backbone.h"
 #include "quant/fake_quant.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
 #include "support/quant_models.h"
 
@@ -20,7 +21,7 @@ using namespace sq::test;
 
 TEST(QuantModel, PaperConfigGivesTheBitsPerLayer) {
   const auto c = small_config();
-  sq::MobileURSONet m(c, bits_of("paper", c));
+  sq::MobileURSONet m = sq::make_ursonet(c, bits_of("paper", c));
   std::vector<int> wbits;
   for (auto& mod : m->modules(false))
     if (auto* conv = mod->as<sq::QuantConv2dImpl>()) wbits.push_back(conv->weight_quant->bits());
@@ -87,7 +88,7 @@ TEST(QuantModel, CheckpointRoundTripGivesIdenticalOutputs) {
     meta.model = c;
     sq::save_checkpoint(path, m, meta);
     auto loaded = sq::load_checkpoint(path);
-    EXPECT_EQ(loaded.meta.bits, m->bits().to_json());
+    EXPECT_EQ(loaded.meta.bits, sq::model_bits(*m).to_json());
     ASSERT_TRUE(loaded.model->quantized());
     loaded.model->eval();
     torch::NoGradGuard g;

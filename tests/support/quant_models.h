@@ -9,6 +9,7 @@
 
 #include "models/ursonet.h"
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 
 namespace sq::test {
 
@@ -55,7 +56,7 @@ inline torch::Tensor blob_images(int batch, const sq::ModelConfig& c, uint64_t s
 // codes then spread over its range and every image gets its own pose.
 inline sq::MobileURSONet trained_like(const sq::BitWidthConfig& bits, const sq::ModelConfig& c) {
   torch::manual_seed(11);
-  sq::MobileURSONet m(c, bits);
+  sq::MobileURSONet m = sq::make_ursonet(c, bits);
   std::vector<sq::SyncableBatchNorm2dImpl*> bns;
   {
     torch::NoGradGuard g;
@@ -109,7 +110,7 @@ inline sq::BitWidthConfig binarized_map(const sq::ModelConfig& c, int bits) {
 
 inline sq::MobileURSONet binarized_model(const sq::ModelConfig& c, int bits) {
   torch::manual_seed(3);
-  sq::MobileURSONet m(c, binarized_map(c, bits));
+  sq::MobileURSONet m = sq::make_ursonet(c, binarized_map(c, bits));
   m->eval();
   sq::start_calibration(*m);
   {

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
@@ -82,7 +83,7 @@ void write_format_1(const std::string& path, sq::MobileURSONet& model, torch::op
   train.add(rng.data_ptr(), rng.numel());
   const nlohmann::json meta = {{"format", "spacequant.checkpoint/1"},
                                {"model", sq::model_config_to_json(model->config())},
-                               {"bits", model->bits().to_json()},
+                               {"bits", sq::model_bits(*model).to_json()},
                                {"epoch", 3},
                                {"train_state", {{"history", nlohmann::json::array()}}},
                                {"weights_fnv1a", sq::hex64(sq::state_fingerprint(model, sq::StateSet::Everything))},

@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "quant/quant_backbone.h"
+#include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
@@ -236,7 +237,7 @@ TEST(QuantDiagnostics, HealthyModelPassesAForcedDeadQuantizerIsFlagged) {
 TEST(QuantDiagnostics, BrokenStateIsAnErrorBeforeAnyCheckpoint) {
   const sq::ModelConfig mc = sq::test::tiny_model_config();
   const auto bits = sq::BitWidthConfig::load("paper", sq::LayerTable::build(mc));
-  auto fresh = [&] { return sq::MobileURSONet(mc, bits); };
+  auto fresh = [&] { return sq::make_ursonet(mc, bits); };
   auto model = fresh();
   sq::check_trainable_state(model, "after epoch 3", "RUN/last.pt");  // healthy: no error
   torch::NoGradGuard g;

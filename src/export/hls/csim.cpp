@@ -9,7 +9,7 @@
 #include <sstream>
 
 #include "data/loader.h"
-#include "export/int_engine.h"
+#include "export/int_graph_engine.h"
 #include "export/int_format.h"
 #include "train/trainer.h"
 #include "util/error.h"
@@ -80,7 +80,7 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
   const nlohmann::json design = read_json_file(design_path);
   SQ_CHECK(!images.empty(), "csim: no images to simulate");
 
-  const IntegerEngine engine(read_int_graph(int_dir));  // checked before the (slow) build
+  const IntGraphEngine engine(read_int_graph(int_dir));  // checked before the (slow) build
   CsimReport r;
   const std::string build_dir = o.build_dir.empty() ? join_path(hls_dir, "build") : o.build_dir;
   auto t0 = std::chrono::steady_clock::now();

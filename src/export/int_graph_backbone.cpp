@@ -1,4 +1,4 @@
-#include "export/integer_backbone.h"
+#include "export/int_graph_backbone.h"
 
 #include <ATen/Parallel.h>
 #include <torch/torch.h>
@@ -24,15 +24,15 @@ IntegerPath parse_integer_path(const std::string& name) {
 
 const char* integer_path_name(IntegerPath p) { return p == IntegerPath::Fast ? "fast" : "reference"; }
 
-IntegerBackbone::IntegerBackbone(MobileURSONetImpl& model, IntegerPath path)
-    : IntegerBackbone(streamline(build_export_graph(model)), path) {}
+IntGraphBackbone::IntGraphBackbone(MobileURSONetImpl& model, IntegerPath path)
+    : IntGraphBackbone(streamline(build_export_graph(model)), path) {}
 
-IntegerBackbone::IntegerBackbone(ExportGraph streamlined, IntegerPath path)
+IntGraphBackbone::IntGraphBackbone(ExportGraph streamlined, IntegerPath path)
     : engine_(std::move(streamlined)), path_(path) {
-  if (path_ == IntegerPath::Fast) fast_ = std::make_unique<FastIntegerEngine>(engine_.graph());
+  if (path_ == IntegerPath::Fast) fast_ = std::make_unique<FastIntGraphEngine>(engine_.graph());
 }
 
-QuantTensor IntegerBackbone::codes(const torch::Tensor& images, CodeTrace* trace) const {
+QuantTensor IntGraphBackbone::codes(const torch::Tensor& images, CodeTrace* trace) const {
   const Value& in = engine_.graph().value(engine_.graph().input);
   SQ_CHECK(images.dim() == 4 && images.size(1) == in.shape[0] && images.size(2) == in.shape[1] &&
                images.size(3) == in.shape[2],
@@ -54,7 +54,7 @@ QuantTensor IntegerBackbone::codes(const torch::Tensor& images, CodeTrace* trace
   return {y.to(torch::kFloat64), out.scale};
 }
 
-torch::Tensor IntegerBackbone::features(const torch::Tensor& images) const {
+torch::Tensor IntGraphBackbone::features(const torch::Tensor& images) const {
   return features_from_codes(codes(images), images.device());
 }
 

@@ -1,5 +1,5 @@
 // The fast integer engine: runs the same streamlined integer graph as the reference
-// engine (export/int_engine.h) on a whole batch, bit for bit equal to it, at the speed
+// engine (export/int_graph_engine.h) on a whole batch, bit for bit equal to it, at the speed
 // of libtorch float inference.
 //   Conv           libtorch's (oneDNN's) convolution over the integer codes held in
 //                  float32, channels-last (NHWC: oneDNN then needs no reorders).
@@ -35,10 +35,10 @@
 
 namespace sq {
 
-class FastIntegerEngine {
+class FastIntGraphEngine {
  public:
   // force_float64: run every conv in float64 (tests the wide path on small models).
-  explicit FastIntegerEngine(const ExportGraph& streamlined, bool force_float64 = false);
+  explicit FastIntGraphEngine(const ExportGraph& streamlined, bool force_float64 = false);
 
   // images [B, 3, H, W] float pixels -> output codes [B, C, h, w] as float32 integers;
   // `trace` (optional) receives the codes of every Quant, MultiThreshold and Add.

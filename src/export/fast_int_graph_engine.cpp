@@ -1,4 +1,4 @@
-#include "export/fast_int_engine.h"
+#include "export/fast_int_graph_engine.h"
 
 #include <ATen/Parallel.h>
 #include <torch/torch.h>
@@ -67,7 +67,7 @@ bool requantizer_matches(const MultiThreshold& m, int c, double mul, double add,
 
 }  // namespace
 
-FastIntegerEngine::FastIntegerEngine(const ExportGraph& g, bool force_float64) : input_(g.input), output_(g.output) {
+FastIntGraphEngine::FastIntGraphEngine(const ExportGraph& g, bool force_float64) : input_(g.input), output_(g.output) {
   SQ_CHECK(g.streamlined, "fast integer engine: the export graph is not streamlined");
   input_shape_ = g.value(g.input).shape;
   std::map<std::string, size_t> last_reader;
@@ -172,20 +172,20 @@ FastIntegerEngine::FastIntegerEngine(const ExportGraph& g, bool force_float64) :
       if (last_reader[steps_[i].inputs[k]] == i && steps_[i].inputs[k] != output_) steps_[i].last_use.push_back(k);
 }
 
-bool FastIntegerEngine::float64_conv(const std::string& name) const {
+bool FastIntGraphEngine::float64_conv(const std::string& name) const {
   for (const Step& s : steps_)
     if (s.name == name && s.op == OpType::Conv) return s.wide;
   SQ_FAIL("fast integer engine: no conv '" << name << "'");
 }
 
-std::string FastIntegerEngine::threshold_form(const std::string& name) const {
+std::string FastIntGraphEngine::threshold_form(const std::string& name) const {
   for (const Step& s : steps_)
     if (s.name == name && s.op == OpType::MultiThreshold)
       return s.mt.form == RequantForm::MultiplyAdd ? "multiply-add" : s.mt.form == RequantForm::Divide ? "divide" : "search";
   SQ_FAIL("fast integer engine: no MultiThreshold '" << name << "'");
 }
 
-void FastIntegerEngine::requantize(const Thresholds& mt, torch::Tensor& acc) const {
+void FastIntGraphEngine::requantize(const Thresholds& mt, torch::Tensor& acc) const {
   // acc [B, C, h, w] channels-last, float32 or float64; the result is float32
   // channels-last, in place when acc is float32.
   acc = acc.contiguous(kChannelsLast);
@@ -217,7 +217,7 @@ void FastIntegerEngine::requantize(const Thresholds& mt, torch::Tensor& acc) con
   acc = out;
 }
 
-torch::Tensor FastIntegerEngine::run(const torch::Tensor& images, CodeTrace* trace) const {
+torch::Tensor FastIntGraphEngine::run(const torch::Tensor& images, CodeTrace* trace) const {
   SQ_CHECK(images.dim() == 4 && images.size(1) == input_shape_[0] && images.size(2) == input_shape_[1] &&
                images.size(3) == input_shape_[2],
            "fast integer engine: images " << images.sizes() << " do not match the graph input [B, "

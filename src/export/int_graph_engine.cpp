@@ -1,4 +1,4 @@
-#include "export/int_engine.h"
+#include "export/int_graph_engine.h"
 
 #include <algorithm>
 #include <cmath>
@@ -79,7 +79,7 @@ void threshold(const Node& mt, const Value& in, const Codes& x, Codes& y) {
 
 }  // namespace
 
-IntegerEngine::IntegerEngine(ExportGraph graph) : g_(std::move(graph)) {
+IntGraphEngine::IntGraphEngine(ExportGraph graph) : g_(std::move(graph)) {
   SQ_CHECK(g_.streamlined, "integer engine: the export graph is not streamlined (run export/passes.h streamline)");
   for (const Node& n : g_.nodes) {
     SQ_CHECK(n.op != OpType::BatchNorm, "integer engine: batch norm '" << n.name << "' left in the graph");
@@ -96,7 +96,7 @@ IntegerEngine::IntegerEngine(ExportGraph graph) : g_(std::move(graph)) {
   }
 }
 
-std::vector<int32_t> IntegerEngine::quantize_input(const float* image) const {
+std::vector<int32_t> IntGraphEngine::quantize_input(const float* image) const {
   // The input quantizer: the graph's one float step, as quant/integer_engine.cpp.
   const Node& n = *g_.consumers(g_.input).at(0);
   const IntRange r = n.quant.range();
@@ -109,9 +109,9 @@ std::vector<int32_t> IntegerEngine::quantize_input(const float* image) const {
   return y;
 }
 
-bool IntegerEngine::wide_accumulator(const std::string& conv) const { return g_.value(conv).type.bits > 32; }
+bool IntGraphEngine::wide_accumulator(const std::string& conv) const { return g_.value(conv).type.bits > 32; }
 
-std::vector<int32_t> IntegerEngine::run(const float* image, ObservedRanges* observed) const {
+std::vector<int32_t> IntGraphEngine::run(const float* image, ObservedRanges* observed) const {
   std::map<std::string, Codes> values;
   for (size_t i = 0; i < g_.nodes.size(); ++i) {
     const Node& n = g_.nodes[i];

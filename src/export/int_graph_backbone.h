@@ -1,8 +1,8 @@
 // The integer engine behind `eval / predict --engine int`: a quantized model's backbone
 // lowered to the streamlined integer graph and run on batches of images, its codes then
 // back to the features the float heads take. Two paths compute the same codes:
-//   Fast      (default) export/fast_int_engine.h, libtorch convolutions over the codes;
-//   Reference export/int_engine.h, plain integer loops, one image per thread: the oracle.
+//   Fast      (default) export/fast_int_graph_engine.h, libtorch convolutions over the codes;
+//   Reference export/int_graph_engine.h, plain integer loops, one image per thread: the oracle.
 #pragma once
 
 #include <torch/types.h>
@@ -10,8 +10,8 @@
 #include <memory>
 #include <string>
 
-#include "export/fast_int_engine.h"
-#include "export/int_engine.h"
+#include "export/fast_int_graph_engine.h"
+#include "export/int_graph_engine.h"
 #include "models/ursonet.h"
 #include "quant/exact_backbone.h"
 
@@ -29,10 +29,10 @@ enum class IntegerPath { Fast, Reference };
 IntegerPath parse_integer_path(const std::string& name);
 const char* integer_path_name(IntegerPath p);
 
-class IntegerBackbone {
+class IntGraphBackbone {
  public:
-  explicit IntegerBackbone(MobileURSONetImpl& model, IntegerPath path = IntegerPath::Fast);  // export + streamline
-  explicit IntegerBackbone(ExportGraph streamlined, IntegerPath path = IntegerPath::Fast);
+  explicit IntGraphBackbone(MobileURSONetImpl& model, IntegerPath path = IntegerPath::Fast);  // export + streamline
+  explicit IntGraphBackbone(ExportGraph streamlined, IntegerPath path = IntegerPath::Fast);
 
   // images [B, 3, H, W] -> output codes [B, C, h, w] (float64 integers) and their scale;
   // `trace` (fast path only) receives every value's codes.
@@ -40,12 +40,12 @@ class IntegerBackbone {
   // As the fake-quant backbone's output: float32 codes times the float32 scale.
   torch::Tensor features(const torch::Tensor& images) const;
 
-  const IntegerEngine& engine() const { return engine_; }  // the reference engine
+  const IntGraphEngine& engine() const { return engine_; }  // the reference engine
   IntegerPath path() const { return path_; }
 
  private:
-  IntegerEngine engine_;
-  std::unique_ptr<FastIntegerEngine> fast_;  // set on the fast path
+  IntGraphEngine engine_;
+  std::unique_ptr<FastIntGraphEngine> fast_;  // set on the fast path
   IntegerPath path_;
 };
 

@@ -5,7 +5,7 @@
 //   MultiThreshold threshold comparisons (FINN's semantics, direction per channel);
 //   Add            integer adds.
 // It is what an FPGA generator's pipeline must compute; the float heads run after it on
-// codes * scale. No libtorch: export/integer_backbone.h runs it on batches of tensors.
+// codes * scale. No libtorch: export/int_graph_backbone.h runs it on batches of tensors.
 #pragma once
 
 #include <cstdint>
@@ -27,9 +27,9 @@ struct ObservedRange {
 };
 using ObservedRanges = std::map<std::string, ObservedRange>;
 
-class IntegerEngine {
+class IntGraphEngine {
  public:
-  explicit IntegerEngine(ExportGraph graph);  // must be streamlined
+  explicit IntGraphEngine(ExportGraph graph);  // must be streamlined
 
   // image: [3, H, W] float pixels (the input quantizer's domain). Returns the output
   // codes [C, h, w]; `observed` (optional) receives every value's range, accumulators
