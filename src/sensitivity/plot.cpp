@@ -16,7 +16,8 @@ namespace sq {
 
 namespace {
 
-const cv::Scalar kInk(40, 40, 40), kGrid(225, 225, 225), kBaseline(40, 40, 200);
+const cv::Scalar kInk(40, 40, 40), kGrid(225, 225, 225), kBaseline(40, 40, 200), kBand(228, 228, 250);
+constexpr double kTickScale = 0.45;
 const cv::Scalar kSeries[] = {{180, 110, 30}, {40, 150, 40}, {30, 120, 220}, {150, 60, 150}};
 
 // One axis: a linear or log10 map from data to pixels, and its ticks.
@@ -60,6 +61,11 @@ std::string tick_label(double v, bool log, double spacing) {
   return buf;
 }
 
+int text_width(const std::string& s, double scale) {
+  int base = 0;
+  return cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base).width;
+}
+
 void text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5, int align = 0) {
   int base = 0;
   const cv::Size sz = cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
@@ -79,16 +85,36 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
     return it == r.predicted_delta.end() ? 0.0 : it->second;
   };
   cv::Mat img(kPlotHeight, kPlotWidth, CV_8UC3, cv::Scalar(255, 255, 255));
-  const int left = 90, right = kPlotWidth - 30, top = 50, bottom = kPlotHeight - 70;
   std::vector<const SweepRow*> points;
   const SweepRow* baseline = nullptr;
+  double spread_lo = 1e300, spread_hi = -1e300;  // the baselines' ESA: the method's seed spread
+  int baselines = 0;
   for (const auto& r : rows) {
     if (r.is_baseline()) {
-      if (!baseline && !hessian) baseline = &r;
+      if (hessian) continue;
+      if (!baseline) baseline = &r;
+      spread_lo = std::min(spread_lo, r.esa_score);
+      spread_hi = std::max(spread_hi, r.esa_score);
+      ++baselines;
     } else if (!log_x || x_of(r) > 0) {
       points.push_back(&r);
     }
   }
+  // The legend sits above the plot box, off the data: one row per entry that fits.
+  std::map<std::string, int> series;
+  for (const auto* r : points) series.emplace(r->method + " probe " + r->probe, static_cast<int>(series.size()));
+  std::vector<std::string> legend;
+  for (const auto& [name, s] : series) legend.push_back(name);
+  if (baseline) legend.push_back("baseline " + baseline->base + " (" + baseline->method + ")");
+  const bool band = baselines >= 2 && spread_hi > spread_lo;
+  if (band) legend.push_back("baseline spread (" + std::to_string(baselines) + " seeds)");
+  int legend_rows = 1, legend_x = 0;
+  for (const auto& entry : legend) {
+    const int w = 36 + text_width(entry, kTickScale);
+    if (legend_x > 0 && legend_x + w > kPlotWidth - 120) ++legend_rows, legend_x = 0;
+    legend_x += w;
+  }
+  const int top = 48 + 20 * legend_rows, bottom = kPlotHeight - 70, right = kPlotWidth - 30;
   double xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
   for (const auto* r : points) {
     xlo = std::min(xlo, x_of(*r));
@@ -97,8 +123,8 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
     yhi = std::max(yhi, y_of(*r));
   }
   if (baseline) {
-    ylo = std::min(ylo, baseline->esa_score);
-    yhi = std::max(yhi, baseline->esa_score);
+    ylo = std::min(ylo, spread_lo);
+    yhi = std::max(yhi, spread_hi);
   }
   if (points.empty()) xlo = log_x ? 1 : 0, xhi = log_x ? 10 : 1;
   if (ylo > yhi) ylo = 0, yhi = 1;
@@ -111,21 +137,31 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
   }
   const double ypad = std::max(1e-3, 0.08 * (yhi - ylo));
   ylo -= ypad, yhi += ypad;
-  const Axis ax{xlo, xhi, log_x, left, right}, ay{ylo, yhi, false, bottom, top};
-
-  const auto xt = ax.ticks(), yt = ay.ticks();
-  const double xs = xt.size() > 1 ? xt[1] - xt[0] : 1, ys = yt.size() > 1 ? yt[1] - yt[0] : 1;
+  const Axis ay{ylo, yhi, false, bottom, top};
+  const auto yt = ay.ticks();
+  const double ys = yt.size() > 1 ? yt[1] - yt[0] : 1;
+  // The left margin holds the rotated y label (x 15..45) and the widest tick label.
+  int label_w = 0;
+  for (double t : yt) label_w = std::max(label_w, text_width(tick_label(t, false, ys), kTickScale));
+  const int left = std::max(90, 45 + 8 + label_w + 8);
+  const Axis ax{xlo, xhi, log_x, left, right};
+  const auto xt = ax.ticks();
+  const double xs = xt.size() > 1 ? xt[1] - xt[0] : 1;
+  if (band) {
+    const int y0 = static_cast<int>(std::lround(ay.to_px(spread_hi))), y1 = static_cast<int>(std::lround(ay.to_px(spread_lo)));
+    cv::rectangle(img, {left, y0}, {right, y1}, kBand, cv::FILLED);
+  }
   for (double t : xt) {
     const int px = static_cast<int>(std::lround(ax.to_px(t)));
     cv::line(img, {px, top}, {px, bottom}, kGrid, 1);
     cv::line(img, {px, bottom}, {px, bottom + 5}, kInk, 1);
-    text(img, tick_label(t, log_x, xs), {px, bottom + 22}, 0.45, 1);
+    text(img, tick_label(t, log_x, xs), {px, bottom + 22}, kTickScale, 1);
   }
   for (double t : yt) {
     const int py = static_cast<int>(std::lround(ay.to_px(t)));
     cv::line(img, {left, py}, {right, py}, kGrid, 1);
     cv::line(img, {left - 5, py}, {left, py}, kInk, 1);
-    text(img, tick_label(t, false, ys), {left - 8, py + 5}, 0.45, 2);
+    text(img, tick_label(t, false, ys), {left - 8, py + 5}, kTickScale, 2);
   }
   cv::rectangle(img, {left, top}, {right, bottom}, kInk, 1);
   text(img, title, {kPlotWidth / 2, 30}, 0.65, 1);
@@ -140,21 +176,26 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
   if (baseline) {
     const int py = static_cast<int>(std::lround(ay.to_px(baseline->esa_score)));
     for (int x = left; x < right; x += 14) cv::line(img, {x, py}, {std::min(x + 8, right), py}, kBaseline, 2);
-    text(img, "baseline " + baseline->base + " (" + baseline->method + ")", {right - 6, py - 8}, 0.45, 2);
   }
-  std::map<std::string, int> series;
   for (const auto* r : points) {
-    const int s = series.emplace(r->method + " probe " + r->probe, static_cast<int>(series.size())).first->second;
+    const int s = series.at(r->method + " probe " + r->probe);
     const cv::Point p(static_cast<int>(std::lround(ax.to_px(x_of(*r)))),
                       static_cast<int>(std::lround(ay.to_px(y_of(*r)))));
     cv::circle(img, p, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
     if (!log_x) text(img, std::to_string(r->layer), {p.x, p.y - 9}, 0.35, 1);
   }
-  int ly = top + 20;
-  for (const auto& [probe, s] : series) {
-    cv::circle(img, {left + 20, ly - 5}, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
-    text(img, probe, {left + 32, ly}, 0.45);
-    ly += 20;
+  int lx = 60, ly = 58;  // the rows counted above
+  for (size_t e = 0; e < legend.size(); ++e) {
+    const int w = 36 + text_width(legend[e], kTickScale);
+    if (lx > 60 && lx + w > kPlotWidth - 60) lx = 60, ly += 20;
+    if (e < series.size())
+      cv::circle(img, {lx + 10, ly - 5}, 5, kSeries[series.at(legend[e]) % 4], cv::FILLED, cv::LINE_AA);
+    else if (band && e + 1 == legend.size())
+      cv::rectangle(img, {lx, ly - 10}, {lx + 22, ly}, kBand, cv::FILLED);
+    else
+      for (int x = lx; x < lx + 22; x += 14) cv::line(img, {x, ly - 5}, {x + 8, ly - 5}, kBaseline, 2);
+    text(img, legend[e], {lx + 28, ly}, kTickScale);
+    lx += w;
   }
   SQ_CHECK(cv::imwrite(path + ".tmp.png", img), "cannot write '" << path << "'");
   std::rename((path + ".tmp.png").c_str(), path.c_str());

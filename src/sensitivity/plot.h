@@ -1,6 +1,8 @@
 // Figures and report of a sweep (the paper's Figure 3), drawn with OpenCV:
 //   DIR/esa_vs_index.png, DIR/esa_vs_params.png (log x), DIR/esa_vs_macs.png (log x):
-//   one point per layer run (one colour per probe), the baseline as a dashed line;
+//   one point per layer run (one colour per probe), the first baseline as a dashed line
+//   and the spread of the baselines (seeds) as a band; the legend above the plot box and
+//   a left margin as wide as the y tick labels need;
 //   DIR/report.md: layers ranked by how much the probe costs in ESA score.
 #pragma once
 

@@ -141,6 +141,37 @@ TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
   EXPECT_THAT(sq::read_text_file(dir + "/report.md"), ::testing::HasSubstr("## Method qat"));
 }
 
+// Tick labels of 0.689..0.692 (a fixed 90 px margin cut them to ".690"): the left margin
+// grows with the labels, so none runs into the rotated y label (x 15..45; the columns
+// just right of it stay white); two baselines give the spread band; the legend sits
+// above the plot box.
+TEST(SweepFigures, MarginsFitTheTickLabelsAndTheSpreadIsABand) {
+  const std::string dir = testing::TempDir() + "sq_sweep_plot_margins";
+  std::filesystem::create_directories(dir);
+  std::vector<double> delta(52);
+  for (int i = 0; i < 52; ++i) delta[i] = 0.0002 * (i % 7);
+  auto rows = sweep_with_deltas(delta);
+  for (auto& r : rows) r.esa_score += 0.19;  // around 0.690
+  sq::SweepRow second = rows[0];
+  second.repeat = 1;
+  second.esa_score = rows[0].esa_score + 0.0004;
+  rows.push_back(second);
+  const std::string png = sq::plot_sweep(dir, rows).front();
+  ASSERT_THAT(png, ::testing::EndsWith("esa_vs_index.png"));
+  cv::Mat img = cv::imread(png, cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  const cv::Mat gap = img(cv::Rect(46, 80, 7, sq::kPlotHeight - 160));
+  EXPECT_EQ(cv::countNonZero(gap.reshape(1) < 250), 0) << "a y tick label reaches into the y label's column";
+  cv::Mat band;
+  cv::inRange(img, cv::Scalar(228, 228, 250), cv::Scalar(228, 228, 250), band);
+  EXPECT_GT(cv::countNonZero(band), 2000) << "no baseline spread band";
+  // The legend row (above the box) holds the series dot and the baseline's dashes.
+  const cv::Mat legend_row = img(cv::Rect(0, 44, sq::kPlotWidth, 20));
+  cv::Mat series;
+  cv::inRange(legend_row, cv::Scalar(180, 110, 30), cv::Scalar(180, 110, 30), series);
+  EXPECT_GT(cv::countNonZero(series), 20);
+}
+
 }  // namespace
 
 namespace {
