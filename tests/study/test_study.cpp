@@ -17,6 +17,7 @@
 #include "study/report.h"
 #include "study/study.h"
 #include "train/checkpoint.h"
+#include "support/doc_examples.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -156,3 +157,17 @@ TEST(Study, BadInputIsNamed) {
 }
 
 }  // namespace
+
+// The study.json of docs/study.md, read by the reader --resume uses.
+TEST(Study, TheDocumentedStateReads) {
+  const std::string path = sq::test::doc_example("study.md", "study.json");
+  const nlohmann::json state = sq::read_study_state(path);
+  EXPECT_EQ(state["stages"].size(), sq::study_stages().size());
+  const sq::StudyConfig c = sq::study_config_from_json(state["config"], path);
+  EXPECT_EQ(c.scale, "quick");
+  EXPECT_EQ(c.model.image_h, 96);
+  EXPECT_EQ(c.model.ori_bins, 8);
+  EXPECT_EQ(c.float_epochs, 8);
+  EXPECT_EQ(c.sweep_layers, "roles");
+  EXPECT_DOUBLE_EQ(c.target_fps, 250);
+}
