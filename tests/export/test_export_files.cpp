@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <nlohmann/json.hpp>
 
 #include "export/exporter.h"
@@ -221,6 +222,34 @@ TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const auto r = run_shell(std::string(SPACEQUANT_PYTHON) + " " + dir + "/check.py");
   ASSERT_EQ(r.rc, 0) << r.output;
   EXPECT_GE(std::stoi(r.output), 52 * 2);
+}
+
+// docs/integer-graph.md documents the format: every key a real export writes (top
+// level, values, nodes of every op, heads) and every op is named on that page.
+TEST(ExportFiles, EveryKeyOfTheIntegerGraphIsDocumented) {
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  const std::string dir = fresh("sq_int_graph_doc");
+  sq::write_int_graph(sq::streamline(sq::build_export_graph(*m)), dir);
+  const nlohmann::json j = nlohmann::json::parse(std::ifstream(dir + "/graph.json"));
+  std::ifstream page(std::string(SPACEQUANT_SOURCE_DIR) + "/docs/integer-graph.md");
+  const std::string doc((std::istreambuf_iterator<char>(page)), std::istreambuf_iterator<char>());
+  ASSERT_FALSE(doc.empty());
+  std::set<std::string> keys;
+  for (const auto& item : j.items()) keys.insert(item.key());
+  for (const auto& v : j.at("values"))
+    for (const auto& item : v.items()) keys.insert(item.key());
+  for (const auto& n : j.at("nodes")) {
+    keys.insert(n.at("op").get<std::string>());
+    for (const auto& item : n.items()) keys.insert(item.key());
+  }
+  for (const auto& item : j.at("heads").items()) {
+    keys.insert(item.key());
+    if (item.value().is_object())
+      for (const auto& sub : item.value().items()) keys.insert(sub.key());
+  }
+  EXPECT_GE(keys.size(), 30u);
+  for (const std::string& k : keys) EXPECT_NE(doc.find("`" + k + "`"), std::string::npos) << "'" << k << "' is not in docs/integer-graph.md";
 }
 
 TEST(ExportFiles, ReadingABrokenGraphNamesTheFileAndKey) {
