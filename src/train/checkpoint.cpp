@@ -69,6 +69,10 @@ torch::Tensor tensor_or_none(const TorchDict& d, const std::string& key) {
   return t ? *t : torch::Tensor();
 }
 
+std::string momentum_key(size_t group, size_t index) {
+  return std::to_string(group) + "." + std::to_string(index) + ".momentum_buffer";
+}
+
 std::string state_key(const torch::Tensor& p) { return c10::guts::to_string(p.unsafeGetTensorImpl()); }
 
 // A checkpoint file, read once: its dict and its meta.
@@ -134,30 +138,39 @@ std::map<std::string, torch::Tensor> momentum_v1(const TorchDict& opt, const std
       auto param = state->dicts.find(key->second);
       if (param == state->dicts.end()) continue;  // no step taken for it yet
       if (const torch::Tensor* buf = find_tensor(param->second, "momentum_buffer"))
-        out.emplace(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer", *buf);
+        out.emplace(momentum_key(g, i), *buf);
     }
   }
   return out;
 }
 
-// The momentum buffers by "<group>.<index>.momentum_buffer", checked against the
-// training checksum recorded with them.
-std::map<std::string, torch::Tensor> read_momentum(const CheckpointFile& f) {
+// The recorded training checksum against the optimizer and RNG records as they are in
+// the file (format 1: its optimizer archive's bytes, not parsed here).
+void check_train_checksum(const CheckpointFile& f) {
+  if (f.meta.train_checksum.empty()) return;  // written before the checksum
   const torch::Tensor rng = tensor_or_none(f.root, "torch_rng");
+  std::string actual;
   if (!f.v1) {
     const TorchDict* opt = f.root.dict_at("optimizer");
-    std::map<std::string, torch::Tensor> momentum = opt ? opt->tensors : std::map<std::string, torch::Tensor>{};
-    SQ_CHECK(f.meta.train_checksum.empty() || train_checksum(momentum, rng) == f.meta.train_checksum,
-             "checkpoint '" << f.path << "': its training state (optimizer, RNG) does not match the checksum "
-                            << "recorded when it was written (" << train_checksum(momentum, rng) << ", recorded "
-                            << f.meta.train_checksum << "): the file changed after writing; use another checkpoint or retrain");
-    return momentum;
+    actual = train_checksum(opt ? opt->tensors : std::map<std::string, torch::Tensor>{}, rng);
+  } else {
+    actual = train_checksum_v1(tensor_or_none(f.root, "optimizer_bytes"), rng);
+  }
+  SQ_CHECK(actual == f.meta.train_checksum,
+           "checkpoint '" << f.path << "': its training state (optimizer, RNG) does not match the checksum "
+                          << "recorded when it was written (" << actual << ", recorded " << f.meta.train_checksum
+                          << "): the file changed after writing; use another checkpoint or retrain");
+}
+
+// The momentum buffers by momentum_key(group, index), checked against the training
+// checksum recorded with them.
+std::map<std::string, torch::Tensor> read_momentum(const CheckpointFile& f) {
+  check_train_checksum(f);
+  if (!f.v1) {
+    const TorchDict* opt = f.root.dict_at("optimizer");
+    return opt ? opt->tensors : std::map<std::string, torch::Tensor>{};
   }
   if (const torch::Tensor* bytes = find_tensor(f.root, "optimizer_bytes")) {
-    SQ_CHECK(f.meta.train_checksum.empty() || train_checksum_v1(*bytes, rng) == f.meta.train_checksum,
-             "checkpoint '" << f.path << "': its training state (optimizer, RNG) does not match the checksum "
-                            << "recorded when it was written (" << train_checksum_v1(*bytes, rng) << ", recorded "
-                            << f.meta.train_checksum << "): the file changed after writing; use another checkpoint or retrain");
     const torch::Tensor b = bytes->contiguous();
     TorchReadOptions o;
     o.what = "checkpoint";
@@ -188,8 +201,7 @@ void save_checkpoint(const std::string& path, MobileURSONet& model, const Checkp
         auto* sgd = dynamic_cast<torch::optim::SGDParamState*>(it->second.get());
         SQ_CHECK(sgd != nullptr, "cannot write checkpoint '" << path << "': only SGD's optimizer state is saved");
         if (sgd->momentum_buffer().defined())
-          momentum.emplace(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer",
-                           sgd->momentum_buffer().detach().to(torch::kCPU).contiguous());
+          momentum.emplace(momentum_key(g, i), sgd->momentum_buffer().detach().to(torch::kCPU).contiguous());
       }
     root.dicts["optimizer"].tensors = momentum;
   }
@@ -233,7 +245,7 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
                             << actual << ", recorded " << out.meta.weights_checksum
                             << "): the file changed after writing; use another checkpoint or retrain");
   }
-  read_momentum(f);  // its checksum: a damaged training state is found by every load
+  check_train_checksum(f);  // a damaged training state is found by every load
   return out;
 }
 
@@ -248,7 +260,7 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
   for (size_t g = 0; g < groups.size(); ++g)
     for (size_t i = 0; i < groups[g].params().size(); ++i) {
       const torch::Tensor& p = groups[g].params()[i];
-      auto it = momentum.find(std::to_string(g) + "." + std::to_string(i) + ".momentum_buffer");
+      auto it = momentum.find(momentum_key(g, i));
       if (it == momentum.end()) continue;
       SQ_CHECK(it->second.sizes() == p.sizes(),
                "checkpoint '" << path << "': momentum buffer " << it->first << " has shape " << it->second.sizes()
