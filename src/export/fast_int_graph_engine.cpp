@@ -217,6 +217,38 @@ void FastIntGraphEngine::requantize(const Thresholds& mt, torch::Tensor& acc) co
   acc = out;
 }
 
+std::vector<FastIntGraphEngine::StepInfo> FastIntGraphEngine::steps() const {
+  std::vector<StepInfo> out;
+  for (const Step& s : steps_) out.push_back({s.op, s.name, s.output, s.inputs});
+  return out;
+}
+
+torch::Tensor FastIntGraphEngine::run_step(size_t i, const std::vector<torch::Tensor>& in, bool overwrite_input) const {
+  SQ_CHECK(i < steps_.size(), "fast integer engine: step " << i << " of " << steps_.size());
+  const Step& s = steps_[i];
+  SQ_CHECK(in.size() == s.inputs.size(), "fast integer engine: step '" << s.name << "' takes " << s.inputs.size()
+                                                                       << " inputs, given " << in.size());
+  torch::NoGradGuard no_grad;
+  switch (s.op) {
+    case OpType::Quant:  // in float64, as the reference engine: round half to even
+      return torch::clamp(torch::round(in[0].to(torch::kFloat64) / s.scale), s.qmin, s.qmax)
+          .to(torch::kFloat32)
+          .contiguous(kChannelsLast);
+    case OpType::Conv:
+      return torch::conv2d(s.wide ? in[0].to(torch::kFloat64) : in[0], s.weight, {}, s.stride, s.pad, 1, s.groups);
+    case OpType::MultiThreshold: {
+      torch::Tensor y = overwrite_input ? in[0] : in[0].clone(kChannelsLast);
+      requantize(s.mt, y);
+      return y;
+    }
+    case OpType::Add:
+      return in[0] + in[1];
+    case OpType::BatchNorm:
+      break;
+  }
+  SQ_FAIL("fast integer engine: unexpected batch norm '" << s.name << "'");
+}
+
 torch::Tensor FastIntGraphEngine::run(const torch::Tensor& images, CodeTrace* trace) const {
   SQ_CHECK(images.dim() == 4 && images.size(1) == input_shape_[0] && images.size(2) == input_shape_[1] &&
                images.size(3) == input_shape_[2],
@@ -226,35 +258,17 @@ torch::Tensor FastIntGraphEngine::run(const torch::Tensor& images, CodeTrace* tr
   torch::NoGradGuard no_grad;
   // Channels-last throughout: oneDNN convolves NHWC tensors without reordering them,
   // and the requantizer then runs along each pixel's channels.
-  const auto x = images.to(torch::kCPU, torch::kFloat32).contiguous(kChannelsLast);
   std::map<std::string, torch::Tensor> values;
-  for (const Step& s : steps_) {
-    torch::Tensor y;
-    switch (s.op) {
-      case OpType::Quant:  // in float64, as the reference engine: round half to even
-        y = torch::clamp(torch::round(x.to(torch::kFloat64) / s.scale), s.qmin, s.qmax)
-                .to(torch::kFloat32)
-                .contiguous(kChannelsLast);
-        break;
-      case OpType::Conv: {
-        const torch::Tensor& in = values.at(s.inputs[0]);
-        y = torch::conv2d(s.wide ? in.to(torch::kFloat64) : in, s.weight, {}, s.stride, s.pad, 1, s.groups);
-        break;
-      }
-      case OpType::MultiThreshold: {
-        const bool owned = !s.last_use.empty();  // its only input is read by no later step
-        y = owned ? values.at(s.inputs[0]) : values.at(s.inputs[0]).clone(kChannelsLast);
-        if (owned) values.erase(s.inputs[0]);
-        requantize(s.mt, y);
-        break;
-      }
-      case OpType::Add:
-        y = values.at(s.inputs[0]) + values.at(s.inputs[1]);
-        break;
-      case OpType::BatchNorm:
-        SQ_FAIL("fast integer engine: unexpected batch norm '" << s.name << "'");
-    }
+  values[input_] = images.to(torch::kCPU, torch::kFloat32).contiguous(kChannelsLast);
+  for (size_t i = 0; i < steps_.size(); ++i) {
+    const Step& s = steps_[i];
+    std::vector<torch::Tensor> in;
+    for (const auto& name : s.inputs) in.push_back(values.at(name));
+    // A MultiThreshold whose only input no later step reads requantizes it in place.
+    const bool owned = s.op == OpType::MultiThreshold && !s.last_use.empty();
     for (size_t k : s.last_use) values.erase(s.inputs[k]);
+    torch::Tensor y = run_step(i, in, owned);
+    in.clear();
     if (trace && s.op != OpType::Conv) trace->push_back({s.output, y.clone()});  // later steps may work in place
     values[s.output] = std::move(y);
   }

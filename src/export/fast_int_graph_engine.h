@@ -50,6 +50,18 @@ class FastIntGraphEngine {
   // requantizer), or "search" (its thresholds).
   std::string threshold_form(const std::string& name) const;
 
+  // One step at a time, as run() computes them (fault simulation, seu/): the steps in
+  // graph order (a Conv's accumulators are its MultiThreshold's input) and step i on its
+  // inputs, [B, ...] codes in steps()[i].inputs order (the images for the Quant step).
+  // A MultiThreshold overwrites its input when `overwrite_input` (the caller's last use).
+  struct StepInfo {
+    OpType op;
+    std::string name, output;
+    std::vector<std::string> inputs;
+  };
+  std::vector<StepInfo> steps() const;
+  torch::Tensor run_step(size_t i, const std::vector<torch::Tensor>& inputs, bool overwrite_input = false) const;
+
  private:
   enum class RequantForm { MultiplyAdd, Divide, Search };
   struct Thresholds {  // one MultiThreshold, flattened [C][L]

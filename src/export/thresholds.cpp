@@ -66,4 +66,16 @@ MultiThreshold fold_thresholds(const Requantizer& r, const std::vector<AccRange>
   return m;
 }
 
+int threshold_bits(const MultiThreshold& mt) {
+  int bits = 2;
+  for (const auto& channel : mt.thresholds)
+    for (int64_t t : channel) {
+      const uint64_t magnitude = static_cast<uint64_t>(t < 0 ? ~t : t);  // two's complement: -1 -> 0
+      int b = 1;
+      while (b < 64 && (magnitude >> (b - 1)) != 0) ++b;
+      bits = std::max(bits, b);
+    }
+  return bits;
+}
+
 }  // namespace sq

@@ -24,6 +24,10 @@ struct MultiThreshold {
   int channels() const { return static_cast<int>(thresholds.size()); }
 };
 
+// The fewest bits of a signed type holding every threshold (at least 2): the width of
+// a threshold in the HLS design's memories.
+int threshold_bits(const MultiThreshold& mt);
+
 // Thresholds of `r` over accumulators in [acc.lo, acc.hi] (values outside that range
 // never occur). Always-firing thresholds are acc.lo, never-firing ones acc.hi + 1
 // (increasing) or acc.lo - 1 (decreasing).

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "sensitivity/ranking.h"
+#include "util/chart.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -16,62 +17,16 @@ namespace sq {
 
 namespace {
 
-const cv::Scalar kInk(40, 40, 40), kGrid(225, 225, 225), kBaseline(40, 40, 200), kBand(228, 228, 250);
-constexpr double kTickScale = 0.45;
-const cv::Scalar kSeries[] = {{180, 110, 30}, {40, 150, 40}, {30, 120, 220}, {150, 60, 150}};
+using chart::Axis;
+using chart::kTickScale;
+using chart::text;
+using chart::text_width;
+const cv::Scalar kBaseline(40, 40, 200), kBand(228, 228, 250);
 
-// One axis: a linear or log10 map from data to pixels, and its ticks.
-struct Axis {
-  double lo, hi;
-  bool log;
-  int p0, p1;  // pixel positions of lo and hi
-  double to_px(double v) const {
-    const double a = log ? std::log10(lo) : lo, b = log ? std::log10(hi) : hi, x = log ? std::log10(v) : v;
-    return p0 + (x - a) / (b - a) * (p1 - p0);
-  }
-  std::vector<double> ticks() const {
-    std::vector<double> t;
-    if (log) {
-      for (double d = std::pow(10, std::floor(std::log10(lo))); d <= hi * 1.0001; d *= 10)
-        if (d >= lo * 0.9999) t.push_back(d);
-      return t;
-    }
-    const double raw = (hi - lo) / 6, mag = std::pow(10, std::floor(std::log10(raw)));
-    const double step = raw / mag < 2 ? 2 * mag : raw / mag < 5 ? 5 * mag : 10 * mag;
-    for (double v = std::ceil(lo / step) * step; v <= hi + 1e-9 * step; v += step) t.push_back(v);
-    return t;
-  }
-};
-
-// Log ticks as powers of ten; linear ticks with as many decimals as their spacing needs.
 std::string fmt_number(double v) {
   char b[32];
   std::snprintf(b, sizeof b, "%.4f", v);
   return b;
-}
-
-std::string tick_label(double v, bool log, double spacing) {
-  char buf[32];
-  if (log) {
-    std::snprintf(buf, sizeof buf, "1e%d", static_cast<int>(std::lround(std::log10(v))));
-  } else {
-    const int decimals = std::clamp(static_cast<int>(std::ceil(-std::log10(spacing) - 1e-9)), 0, 6);
-    std::snprintf(buf, sizeof buf, "%.*f", decimals, std::abs(v) < 0.5 * spacing ? 0.0 : v);
-  }
-  return buf;
-}
-
-int text_width(const std::string& s, double scale) {
-  int base = 0;
-  return cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base).width;
-}
-
-void text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5, int align = 0) {
-  int base = 0;
-  const cv::Size sz = cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
-  if (align == 1) at.x -= sz.width / 2;  // centred
-  if (align == 2) at.x -= sz.width;      // right-aligned
-  cv::putText(img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, kInk, 1, cv::LINE_AA);
 }
 
 // One method's rows: y is the ESA score (qat, ptq; the first baseline dashed) or the
@@ -138,41 +93,10 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
   const double ypad = std::max(1e-3, 0.08 * (yhi - ylo));
   ylo -= ypad, yhi += ypad;
   const Axis ay{ylo, yhi, false, bottom, top};
-  const auto yt = ay.ticks();
-  const double ys = yt.size() > 1 ? yt[1] - yt[0] : 1;
-  // The left margin holds the rotated y label (x 15..45) and the widest tick label.
-  int label_w = 0;
-  for (double t : yt) label_w = std::max(label_w, text_width(tick_label(t, false, ys), kTickScale));
-  const int left = std::max(90, 45 + 8 + label_w + 8);
+  const int left = chart::left_margin(ay);
   const Axis ax{xlo, xhi, log_x, left, right};
-  const auto xt = ax.ticks();
-  const double xs = xt.size() > 1 ? xt[1] - xt[0] : 1;
-  if (band) {
-    const int y0 = static_cast<int>(std::lround(ay.to_px(spread_hi))), y1 = static_cast<int>(std::lround(ay.to_px(spread_lo)));
-    cv::rectangle(img, {left, y0}, {right, y1}, kBand, cv::FILLED);
-  }
-  for (double t : xt) {
-    const int px = static_cast<int>(std::lround(ax.to_px(t)));
-    cv::line(img, {px, top}, {px, bottom}, kGrid, 1);
-    cv::line(img, {px, bottom}, {px, bottom + 5}, kInk, 1);
-    text(img, tick_label(t, log_x, xs), {px, bottom + 22}, kTickScale, 1);
-  }
-  for (double t : yt) {
-    const int py = static_cast<int>(std::lround(ay.to_px(t)));
-    cv::line(img, {left, py}, {right, py}, kGrid, 1);
-    cv::line(img, {left - 5, py}, {left, py}, kInk, 1);
-    text(img, tick_label(t, false, ys), {left - 8, py + 5}, kTickScale, 2);
-  }
-  cv::rectangle(img, {left, top}, {right, bottom}, kInk, 1);
-  text(img, title, {kPlotWidth / 2, 30}, 0.65, 1);
-  text(img, xlabel, {(left + right) / 2, kPlotHeight - 25}, 0.55, 1);
-  // Vertical y label: draw on a small image and rotate.
-  {
-    cv::Mat label(30, bottom - top, CV_8UC3, cv::Scalar(255, 255, 255));
-    text(label, hessian ? "predicted loss increase (Hessian)" : "ESA score (validation)", {label.cols / 2, 20}, 0.55, 1);
-    cv::rotate(label, label, cv::ROTATE_90_COUNTERCLOCKWISE);
-    label.copyTo(img(cv::Rect(15, top, label.cols, label.rows)));
-  }
+  if (band) cv::rectangle(img, {left, ay.px(spread_hi)}, {right, ay.px(spread_lo)}, kBand, cv::FILLED);
+  chart::draw_frame(img, ax, ay, title, xlabel, hessian ? "predicted loss increase (Hessian)" : "ESA score (validation)");
   if (baseline) {
     const int py = static_cast<int>(std::lround(ay.to_px(baseline->esa_score)));
     for (int x = left; x < right; x += 14) cv::line(img, {x, py}, {std::min(x + 8, right), py}, kBaseline, 2);
@@ -181,7 +105,7 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
     const int s = series.at(r->method + " probe " + r->probe);
     const cv::Point p(static_cast<int>(std::lround(ax.to_px(x_of(*r)))),
                       static_cast<int>(std::lround(ay.to_px(y_of(*r)))));
-    cv::circle(img, p, 5, kSeries[s % 4], cv::FILLED, cv::LINE_AA);
+    cv::circle(img, p, 5, chart::series_colour(s), cv::FILLED, cv::LINE_AA);
     if (!log_x) text(img, std::to_string(r->layer), {p.x, p.y - 9}, 0.35, 1);
   }
   int lx = 60, ly = 58;  // the rows counted above
@@ -189,7 +113,7 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
     const int w = 36 + text_width(legend[e], kTickScale);
     if (lx > 60 && lx + w > kPlotWidth - 60) lx = 60, ly += 20;
     if (e < series.size())
-      cv::circle(img, {lx + 10, ly - 5}, 5, kSeries[series.at(legend[e]) % 4], cv::FILLED, cv::LINE_AA);
+      cv::circle(img, {lx + 10, ly - 5}, 5, chart::series_colour(series.at(legend[e])), cv::FILLED, cv::LINE_AA);
     else if (band && e + 1 == legend.size())
       cv::rectangle(img, {lx, ly - 10}, {lx + 22, ly}, kBand, cv::FILLED);
     else
@@ -197,8 +121,7 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
     text(img, legend[e], {lx + 28, ly}, kTickScale);
     lx += w;
   }
-  SQ_CHECK(cv::imwrite(path + ".tmp.png", img), "cannot write '" << path << "'");
-  std::rename((path + ".tmp.png").c_str(), path.c_str());
+  chart::write_png(path, img);
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 // any machine — splits, epoch orders, augmentation, rendering — goes through these.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <random>
@@ -39,6 +40,26 @@ inline uint64_t draw_below(std::mt19937_64& rng, uint64_t n) {
 template <typename T>
 void shuffle_in_place(std::vector<T>& v, std::mt19937_64& rng) {
   for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[draw_below(rng, i)]);
+}
+
+// Poisson(mean) by inversion, in pieces of mean <= 16 (a sum of Poissons is Poisson),
+// so that exp(-mean) never underflows; the same count for a seed on every platform.
+inline int64_t draw_poisson(std::mt19937_64& rng, double mean) {
+  int64_t n = 0;
+  while (mean > 0) {
+    const double m = mean > 16 ? 16 : mean;
+    mean -= m;
+    double p = std::exp(-m), cdf = p;
+    const double u = uniform01(rng);
+    int64_t k = 0;
+    while (u > cdf && k < 1000) {
+      ++k;
+      p *= m / static_cast<double>(k);
+      cdf += p;
+    }
+    n += k;
+  }
+  return n;
 }
 
 }  // namespace sq

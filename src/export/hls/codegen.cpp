@@ -106,19 +106,6 @@ std::vector<std::string> word_limbs(const std::string& digits) {
   return limbs;
 }
 
-// The fewest bits of a signed type holding every threshold of a unit (at least 2).
-int threshold_bits(const MultiThreshold& mt) {
-  int bits = 2;
-  for (const auto& channel : mt.thresholds)
-    for (int64_t t : channel) {
-      const uint64_t magnitude = static_cast<uint64_t>(t < 0 ? ~t : t);  // two's complement: -1 -> 0
-      int b = 1;
-      while (b < 64 && (magnitude >> (b - 1)) != 0) ++b;
-      bits = std::max(bits, b);
-    }
-  return bits;
-}
-
 // The memories of one unit: SIMD-weight words per PE, thresholds per PE, channel fold
 // and level, directions per PE and fold.
 struct UnitMemories {

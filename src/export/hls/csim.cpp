@@ -8,10 +8,9 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "data/loader.h"
+#include "export/export_split.h"
 #include "export/int_graph_engine.h"
 #include "export/int_format.h"
-#include "train/trainer.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -157,23 +156,7 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
 
 std::vector<std::vector<float>> csim_images(const std::string& data, const std::string& export_dir,
                                             const std::string& split, int count) {
-  SQ_CHECK(count > 0, "csim: --count " << count << " must be positive");
-  const std::string meta_path = join_path(export_dir, "export.json");
-  SQ_CHECK(file_exists(meta_path), "csim: '" << meta_path << "' is missing: '" << export_dir << "' is not an export");
-  const nlohmann::json meta = read_json_file(meta_path);
-  const Dataset ds = open_dataset(data);
-  std::vector<Sample> samples = samples_for_split(ds, meta.at("checkpoint").get<std::string>(), split);
-  SQ_CHECK(!samples.empty(), "csim: split '" << split << "' of '" << data << "' has no images");
-  if (static_cast<int>(samples.size()) > count) samples.resize(count);
-  LoaderOptions lo;
-  lo.batch_size = static_cast<int>(samples.size());
-  lo.image_size = ImageSize{meta.at("image_size")[0].get<int>(), meta.at("image_size")[1].get<int>()};
-  lo.workers = 1;
-  DataLoader loader(samples, ds.camera, lo);
-  loader.start_epoch(0);
-  Batch b;
-  SQ_CHECK(loader.next(b), "csim: no batch from '" << data << "'");
-  const torch::Tensor images = b.images.contiguous();
+  const torch::Tensor images = export_split_batch(data, export_dir, split, count, "csim").images;
   std::vector<std::vector<float>> out(images.size(0));
   for (int64_t i = 0; i < images.size(0); ++i) {
     const torch::Tensor x = images[i].contiguous();
