@@ -19,6 +19,7 @@ int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
 int export_model(int argc, char** argv);
 int csim(int argc, char** argv);
+int seu(int argc, char** argv);
 int study(int argc, char** argv);
 
 }  // namespace sq::cli
