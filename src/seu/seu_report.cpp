@@ -88,7 +88,7 @@ std::vector<UnitVulnerability> unit_vulnerability(const DesignMemories& mem, con
                                                                                               : u.stream_bits) =
         sp.stored_bits(false);
   }
-  double total = 0;
+  double total = 0, total_critical = 0;
   for (const SpaceSummary& s : c.spaces) {
     const FaultSpace& sp = mem.spaces[s.space];
     UnitVulnerability& u = rows[sp.unit_index];
@@ -98,10 +98,15 @@ std::vector<UnitVulnerability> unit_vulnerability(const DesignMemories& mem, con
     u.delta_esa_per_upset[t] = s.delta_esa_per_upset;
     if (sp.is_memory()) {
       u.effective_bits += static_cast<double>(s.stored_bits) * s.sdc_fraction;
+      u.critical_bits += static_cast<double>(s.stored_bits) * s.critical_fraction;
       total += static_cast<double>(s.stored_bits) * s.sdc_fraction;
+      total_critical += static_cast<double>(s.stored_bits) * s.critical_fraction;
     }
   }
-  for (auto& u : rows) u.share = total > 0 ? u.effective_bits / total : 0;
+  for (auto& u : rows) {
+    u.share = total > 0 ? u.effective_bits / total : 0;
+    u.critical_share = total_critical > 0 ? u.critical_bits / total_critical : 0;
+  }
   return rows;
 }
 
@@ -115,6 +120,7 @@ DesignVulnerability design_vulnerability(const DesignMemories& mem, const Campai
       d.memory_effective_bits += bits * s.sdc_fraction;
       mem_esa += bits * s.delta_esa_per_upset;
       mem_critical += bits * s.critical_fraction;
+      d.memory_critical_bits += bits * s.critical_fraction;
     } else {
       d.stream_bits += s.stored_bits;
       stream_sdc += bits * s.sdc_fraction;
@@ -158,7 +164,7 @@ void plot_vulnerability(const std::string& path, const ExportSeu& r) {
     double lo = 0, hi = 0;
     for (const auto& u : rows)
       for (int t = 0; t < 3; ++t) {
-        const double v = p == 0 ? u.sdc_fraction[t] : p == 1 ? u.delta_esa_per_upset[t] : (t == 0 ? u.effective_bits / 1000 : 0);
+        const double v = p == 0 ? u.sdc_fraction[t] : p == 1 ? u.delta_esa_per_upset[t] : u.effective_bits / 1000;
         if (std::isnan(v)) continue;
         lo = std::min(lo, v);
         hi = std::max(hi, v);
@@ -183,10 +189,12 @@ void plot_vulnerability(const std::string& path, const ExportSeu& r) {
     const double slot = (ax.to_px(1) - ax.to_px(0));
     for (const auto& u : rows) {
       if (p == 2) {
-        if (u.effective_bits <= 0) continue;
-        const int x0 = static_cast<int>(ax.to_px(u.index) - 0.35 * slot), x1 = static_cast<int>(ax.to_px(u.index) + 0.35 * slot);
-        cv::rectangle(img, {x0, ay.px(u.effective_bits / 1000)}, {std::max(x1, x0 + 1), ay.px(0)},
-                      chart::series_colour(2), cv::FILLED);
+        // Effective bits (any SDC) left, critical bits right.
+        const int xc = static_cast<int>(ax.to_px(u.index)), half = std::max(1, static_cast<int>(0.35 * slot));
+        if (u.effective_bits > 0)
+          cv::rectangle(img, {xc - half, ay.px(u.effective_bits / 1000)}, {xc, ay.px(0)}, chart::series_colour(2), cv::FILLED);
+        if (u.critical_bits > 0)
+          cv::rectangle(img, {xc, ay.px(u.critical_bits / 1000)}, {xc + half, ay.px(0)}, chart::kInk, cv::FILLED);
         continue;
       }
       for (int t = 0; t < 3; ++t) {
@@ -211,7 +219,10 @@ void plot_vulnerability(const std::string& path, const ExportSeu& r) {
   chart::text(img, "open: critical", {lx + 20, 63}, chart::kTickScale);
   lx += 40 + chart::text_width("open: critical", chart::kTickScale);
   cv::rectangle(img, {lx, 52}, {lx + 16, 64}, chart::series_colour(2), cv::FILLED);
-  chart::text(img, "memories' effective bits (bits x SDC fraction)", {lx + 22, 63}, chart::kTickScale);
+  chart::text(img, "bits x SDC fraction", {lx + 22, 63}, chart::kTickScale);
+  lx += 40 + chart::text_width("bits x SDC fraction", chart::kTickScale);
+  cv::rectangle(img, {lx, 52}, {lx + 16, 64}, chart::kInk, cv::FILLED);
+  chart::text(img, "bits x critical fraction", {lx + 22, 63}, chart::kTickScale);
   chart::write_png(path, img);
 }
 
@@ -271,6 +282,7 @@ nlohmann::json seu_json(const SeuOptions& o, const std::vector<ExportSeu>& resul
                 {"memory_sdc_fraction", d.memory_sdc_fraction},
                 {"memory_critical_fraction", d.memory_critical_fraction},
                 {"memory_effective_bits", d.memory_effective_bits},
+                {"memory_critical_bits", d.memory_critical_bits},
                 {"memory_delta_esa_per_upset", d.memory_delta_esa_per_upset},
                 {"stream_bits_per_frame", d.stream_bits},
                 {"stream_sdc_fraction", d.stream_sdc_fraction},
@@ -290,7 +302,8 @@ nlohmann::json seu_json(const SeuOptions& o, const std::vector<ExportSeu>& resul
       json e = {{"index", u.index},         {"unit", u.unit},
                 {"kind", u.kind},           {"weight_bits", u.weight_bits},
                 {"threshold_bits", u.threshold_bits}, {"stream_bits_per_frame", u.stream_bits},
-                {"effective_bits", u.effective_bits}, {"share", u.share}};
+                {"effective_bits", u.effective_bits}, {"share", u.share},
+                {"critical_bits", u.critical_bits}, {"critical_share", u.critical_share}};
       for (int t = 0; t < 3; ++t)
         if (u.ran(kTargets[t])) {
           e[std::string("sdc_fraction_") + fault_target_name(kTargets[t])] = u.sdc_fraction[t];
@@ -376,28 +389,37 @@ std::string seu_report_markdown(const SeuOptions& o, const std::vector<ExportSeu
        << " detected.\n\n";
     md << "Memories: " << d.memory_bits << " bits, SDC fraction per upset " << fmt("%.4f", d.memory_sdc_fraction)
        << " (critical " << fmt("%.4f", d.memory_critical_fraction) << "), ESA increase per upset " << fmt("%.2e", d.memory_delta_esa_per_upset) << ", effective bits "
-       << fmt("%.0f", d.memory_effective_bits) << ". Streams: " << d.stream_bits << " bits per frame, SDC fraction "
+       << fmt("%.0f", d.memory_effective_bits) << ", critical bits " << fmt("%.0f", d.memory_critical_bits)
+       << ". Streams: " << d.stream_bits << " bits per frame, SDC fraction "
        << fmt("%.4f", d.stream_sdc_fraction) << " (critical " << fmt("%.4f", d.stream_critical_fraction)
        << "), ESA increase per upset " << fmt("%.2e", d.stream_delta_esa_per_upset)
        << ".\n\n![vulnerability](" << figure_name(r) << ")\n\n";
     const auto rows = unit_vulnerability(r.memories, r.baseline);
     md << "| # | unit | kind | weight bits | threshold bits | stream bits | SDC w | t | a | critical w | t | a | "
-          "dESA/upset w | t | a | effective bits | share |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+          "dESA/upset w | t | a | effective bits | share | critical bits | share |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const auto& u : rows)
       md << "| " << u.index << " | " << u.unit << " | " << u.kind << " | " << u.weight_bits << " | " << u.threshold_bits
          << " | " << u.stream_bits << " | " << cell(u.sdc_fraction[0]) << " | " << cell(u.sdc_fraction[1]) << " | "
          << cell(u.sdc_fraction[2]) << " | " << cell(u.critical_fraction[0]) << " | " << cell(u.critical_fraction[1])
          << " | " << cell(u.critical_fraction[2]) << " | " << cell(u.delta_esa_per_upset[0], "%.2e") << " | "
          << cell(u.delta_esa_per_upset[1], "%.2e") << " | " << cell(u.delta_esa_per_upset[2], "%.2e") << " | "
-         << fmt("%.0f", u.effective_bits) << " | " << fmt("%.1f%%", 100 * u.share) << " |\n";
+         << fmt("%.0f", u.effective_bits) << " | " << fmt("%.1f%%", 100 * u.share) << " | "
+         << fmt("%.0f", u.critical_bits) << " | " << fmt("%.1f%%", 100 * u.critical_share) << " |\n";
     std::vector<UnitVulnerability> ranked = rows;
-    std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) { return a.effective_bits > b.effective_bits; });
-    md << "\nMost vulnerable memories (effective bits):";
-    for (size_t i = 0; i < ranked.size() && i < 5 && ranked[i].effective_bits > 0; ++i)
-      md << (i ? ", " : " ") << ranked[i].unit << " " << fmt("%.0f", ranked[i].effective_bits) << " ("
-         << fmt("%.1f%%", 100 * ranked[i].share) << ")";
-    md << ".\n\n";
+    for (int by_critical = 1; by_critical >= 0; --by_critical) {
+      std::sort(ranked.begin(), ranked.end(), [&](const auto& a, const auto& b) {
+        return by_critical ? a.critical_bits > b.critical_bits : a.effective_bits > b.effective_bits;
+      });
+      md << (by_critical ? "\nMost vulnerable memories by critical bits:" : "Most vulnerable by effective bits (any SDC):");
+      for (size_t i = 0; i < ranked.size() && i < 5; ++i) {
+        const double v = by_critical ? ranked[i].critical_bits : ranked[i].effective_bits;
+        if (v <= 0) break;
+        md << (i ? ", " : " ") << ranked[i].unit << " " << fmt("%.0f", v) << " ("
+           << fmt("%.1f%%", 100 * (by_critical ? ranked[i].critical_share : ranked[i].share)) << ")";
+      }
+      md << ".\n\n";
+    }
     md << "Unprotected design on " << r.memories.folding.board.name << ": LUT " << fmt("%.0f", r.budget.total.lut)
        << ", BRAM18 " << fmt("%.0f", r.budget.total.bram18) << ", DSP " << fmt("%.0f", r.budget.total.dsp)
        << "; utilization " << fmt("%.1f%%", 100 * r.budget.utilization) << " (" << r.budget.binding << ", limit "
@@ -431,14 +453,16 @@ std::string seu_report_markdown(const SeuOptions& o, const std::vector<ExportSeu
     }
   }
   if (results.size() > 1) {
-    md << "## Bit-width maps compared\n\n| export | memory bits | SDC fraction (memories) | effective bits | dESA per "
-          "upset (memories) | stream bits per frame | SDC fraction (streams) | fault-free ESA | LUT | BRAM18 |\n"
-          "|---|---|---|---|---|---|---|---|---|---|\n";
+    md << "## Bit-width maps compared\n\n| export | memory bits | SDC fraction (memories) | critical fraction | "
+          "effective bits | critical bits | dESA per upset (memories) | stream bits per frame | SDC fraction (streams) | "
+          "critical fraction | fault-free ESA | LUT | BRAM18 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const ExportSeu& r : results) {
       const DesignVulnerability d = design_vulnerability(r.memories, r.baseline);
       md << "| " << r.source.name << " | " << d.memory_bits << " | " << fmt("%.4f", d.memory_sdc_fraction) << " | "
-         << fmt("%.0f", d.memory_effective_bits) << " | " << fmt("%.2e", d.memory_delta_esa_per_upset) << " | "
+         << fmt("%.4f", d.memory_critical_fraction) << " | " << fmt("%.0f", d.memory_effective_bits) << " | "
+         << fmt("%.0f", d.memory_critical_bits) << " | " << fmt("%.2e", d.memory_delta_esa_per_upset) << " | "
          << d.stream_bits << " | " << fmt("%.4f", d.stream_sdc_fraction) << " | "
+         << fmt("%.4f", d.stream_critical_fraction) << " | "
          << fmt("%.4f", r.baseline.fault_free_esa) << " | " << fmt("%.0f", r.budget.total.lut) << " | "
          << fmt("%.0f", r.budget.total.bram18) << " |\n";
     }

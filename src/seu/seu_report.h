@@ -30,7 +30,9 @@ struct UnitVulnerability {
   UnitVulnerability();
   bool ran(FaultTarget t) const;
   double effective_bits = 0;  // sum over its memories of bits x SDC fraction
+  double critical_bits = 0;   // sum over its memories of bits x critical fraction
   double share = 0;           // of the design's memory effective bits
+  double critical_share = 0;  // of the design's memory critical bits
 };
 std::vector<UnitVulnerability> unit_vulnerability(const DesignMemories& mem, const CampaignResult& c);
 
@@ -40,7 +42,7 @@ struct DesignVulnerability {
   int64_t memory_bits = 0, stream_bits = 0;
   double memory_sdc_fraction = 0, stream_sdc_fraction = 0;
   double memory_critical_fraction = 0, stream_critical_fraction = 0;
-  double memory_effective_bits = 0;
+  double memory_effective_bits = 0, memory_critical_bits = 0;
   double memory_delta_esa_per_upset = 0, stream_delta_esa_per_upset = 0;
   int trials = 0, masked = 0, sdc = 0, detected = 0, critical = 0;
 };

@@ -48,14 +48,18 @@ std::vector<std::string> units_to_protect(const std::string& spec, const DesignM
     } catch (...) {
     }
     SQ_CHECK(k > 0, "--protect '" << spec << "': top:K needs a positive K");
-    std::map<std::string, double> effective;  // bits x SDC fraction over the unit's memories
+    // Ranked by critical bits (bits x critical fraction over the unit's memories), then
+    // by effective bits (bits x SDC fraction).
+    std::map<std::string, std::pair<double, double>> bits;
     for (const SpaceSummary& s : baseline.spaces) {
       const FaultSpace& sp = mem.spaces[s.space];
-      if (sp.is_memory()) effective[sp.unit] += static_cast<double>(s.stored_bits) * s.sdc_fraction;
+      if (!sp.is_memory()) continue;
+      bits[sp.unit].first += static_cast<double>(s.stored_bits) * s.critical_fraction;
+      bits[sp.unit].second += static_cast<double>(s.stored_bits) * s.sdc_fraction;
     }
-    SQ_CHECK(!effective.empty(), "--protect '" << spec << "': the campaign upset no memory (targets weights or thresholds)");
-    std::vector<std::pair<double, std::string>> ranked;
-    for (const auto& [unit, e] : effective) ranked.push_back({-e, unit});
+    SQ_CHECK(!bits.empty(), "--protect '" << spec << "': the campaign upset no memory (targets weights or thresholds)");
+    std::vector<std::pair<std::pair<double, double>, std::string>> ranked;
+    for (const auto& [unit, b] : bits) ranked.push_back({{-b.first, -b.second}, unit});
     std::sort(ranked.begin(), ranked.end());
     std::vector<std::string> out;
     for (int i = 0; i < k && i < static_cast<int>(ranked.size()); ++i) out.push_back(ranked[i].second);

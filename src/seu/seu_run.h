@@ -4,7 +4,8 @@
 //   1. the design's fault spaces (seu/design_memories.h) under its folding;
 //   2. the unprotected campaign (seu/campaign.h) over the chosen targets;
 //   3. the units to protect: a list, "all", or "top:K" (the K units whose memories hold
-//      the most effective bits, bits x SDC fraction, in step 2);
+//      the most critical bits, bits x critical fraction, in step 2; then the most
+//      effective bits, bits x SDC fraction);
 //   4. for each mitigation (ECC, TMR) the same campaign on those units' memories with
 //      it, and its cost from the FPGA cost model against the board (seu/mitigation_cost.h);
 // then DIR/seu.json, DIR/trials.csv, DIR/report.md and one vulnerability figure per
