@@ -10,10 +10,10 @@
 namespace sq::cli {
 
 int bench(int argc, char** argv) {
-  cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader|allreduce [options]: prints one JSON line\n"
+  cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader|allreduce|seu [options]: prints one JSON line\n"
                     "(allreduce: one step's gradient all-reduce, under torchrun or srun; rank 0 prints).");
   o.add_options()
-    ("what", "train-step, infer, loader or allreduce", cxxopts::value<std::string>())
+    ("what", "train-step, infer, loader, allreduce or seu", cxxopts::value<std::string>())
     ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
     ("engine", "infer: torch (what eval runs: Float32 or the exact quantized evaluation), int (the export's integer graph), fake-quant (training's forward, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
     ("int-path", "infer --engine int: fast (libtorch convolutions over codes) or reference (plain loops)",
@@ -26,7 +26,8 @@ int bench(int argc, char** argv) {
     ("warmup", "untimed steps", cxxopts::value<int>()->default_value("2"))
     ("steps", "timed steps", cxxopts::value<int>()->default_value("10"))
     ("data", "dataset for the loader benchmark", cxxopts::value<std::string>()->default_value(""))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"));
+    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
+    ("trials", "seu: upset trials per step (on --batch frames)", cxxopts::value<int>()->default_value("100"));
   o.parse_positional({"what"});
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -47,6 +48,7 @@ int bench(int argc, char** argv) {
   c.steps = r["steps"].as<int>();
   c.data = r["data"].as<std::string>();
   c.workers = r["workers"].as<int>();
+  c.trials = r["trials"].as<int>();
   const auto result = run_bench(c);
   if (Distributed::instance().rank() == 0) std::printf("%s\n", result.dump().c_str());
   return 0;

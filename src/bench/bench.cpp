@@ -10,9 +10,16 @@
 
 #include "data/dataset.h"
 #include "data/loader.h"
+#include "export/from_model.h"
+#include "export/hls/folding.h"
+#include "export/hls/units.h"
 #include "export/int_graph_backbone.h"
+#include "export/passes.h"
 #include "models/ursonet.h"
+#include "quant/quant_backbone.h"
 #include "quant/quantized_ursonet.h"
+#include "seu/campaign.h"
+#include "seu/design_memories.h"
 #include "train/distributed.h"
 #include "train/loss.h"
 #include "train/orientation.h"
@@ -109,6 +116,35 @@ nlohmann::json run_bench(const BenchConfig& c) {
     SQ_CHECK(model->quantized(), "bench infer --engine int needs --bits of a quantized config");
     const IntGraphBackbone integer(*model, parse_integer_path(c.int_path));
     return time_steps(c, [&] { model->heads(integer.features(images)); });
+  }
+  if (c.what == "seu") {
+    // One step: a design-scope campaign of `trials` single upsets (weights, thresholds,
+    // streams) on `batch` frames of a calibrated quantized model, as `seu` runs it.
+    MobileURSONet model = make_ursonet(mc, bits);
+    SQ_CHECK(model->quantized(), "bench seu needs --bits of a quantized config");
+    model->eval();
+    start_calibration(*model);
+    {
+      torch::NoGradGuard g;
+      model->forward(images);
+    }
+    finish_calibration(*model);
+    const ExportGraph g = streamline(build_export_graph(*model));
+    const DesignMemories mem =
+        design_memories(g, solve_folding(dataflow_units(g), 250, 187.5, board_by_name("zcu104")));
+    const FaultSimulator sim(g, mem, images);
+    const PoseReadout readout(g);
+    const std::vector<Pose> truth = readout.poses(sim.golden_output());
+    CampaignOptions o;
+    o.scope = CampaignScope::Design;
+    o.trials = c.trials;
+    nlohmann::json j = time_steps(c, [&] {
+      run_campaign(sim, readout, truth, o);
+      ++o.seed;
+    });
+    j["trials"] = c.trials;
+    j["trials_per_s"] = c.trials / j["median_s"].get<double>();
+    return j;
   }
   if (c.what == "loader") {
     SQ_CHECK(!c.data.empty(), "bench loader needs --data ROOT");

@@ -9,7 +9,7 @@
 namespace sq {
 
 struct BenchConfig {
-  std::string what = "train-step";  // train-step | infer | loader
+  std::string what = "train-step";  // train-step | infer | loader | allreduce | seu
   std::string bits = "float";
   // infer: torch (what eval runs: Float32, or the exact quantized evaluation), int (the
   // export's integer graph), fake-quant (training's forward of a quantized model)
@@ -24,6 +24,7 @@ struct BenchConfig {
   int steps = 10;
   std::string data;  // loader: dataset to decode (required for "loader")
   int workers = 2;   // loader threads
+  int trials = 100;  // seu: trials per step (one design-scope campaign on `batch` frames)
 };
 
 nlohmann::json run_bench(const BenchConfig& c);
