@@ -1,26 +1,13 @@
 #include <cstdio>
-#include <sstream>
 
 #include "cli_common.h"
 #include "commands.h"
 #include "seu/seu_report.h"
 #include "seu/seu_run.h"
 #include "util/progress.h"
+#include "util/strings.h"
 
 namespace sq::cli {
-
-namespace {
-
-template <class T, class Parse>
-std::vector<T> parse_list(const std::string& text, Parse parse) {
-  std::vector<T> out;
-  std::stringstream ss(text);
-  for (std::string item; std::getline(ss, item, ',');)
-    if (!item.empty()) out.push_back(parse(item));
-  return out;
-}
-
-}  // namespace
 
 int seu(int argc, char** argv) {
   cxxopts::Options o("spacequant seu",
@@ -72,8 +59,9 @@ int seu(int argc, char** argv) {
   s.out = r["out"].as<std::string>();
   s.split = r["split"].as<std::string>();
   s.images = r["images"].as<int>();
-  s.campaign.targets = parse_list<FaultTarget>(r["targets"].as<std::string>(), parse_fault_target);
-  s.campaign.units = parse_list<std::string>(r["units"].as<std::string>(), [](const std::string& x) { return x; });
+  s.campaign.targets.clear();
+  for (const auto& t : split_list(r["targets"].as<std::string>())) s.campaign.targets.push_back(parse_fault_target(t));
+  s.campaign.units = split_list(r["units"].as<std::string>());
   s.campaign.scope = parse_campaign_scope(r["scope"].as<std::string>());
   s.campaign.trials = r["trials"].as<int>();
   s.campaign.flips = r["flips"].as<int>();
@@ -83,7 +71,8 @@ int seu(int argc, char** argv) {
   s.campaign.tolerance_deg = r["tolerance-deg"].as<double>();
   s.campaign.tolerance_range = r["tolerance-range"].as<double>();
   s.protect = r["protect"].as<std::string>();
-  s.mitigations = parse_list<Mitigation>(r["mitigations"].as<std::string>(), parse_mitigation);
+  s.mitigations.clear();
+  for (const auto& m : split_list(r["mitigations"].as<std::string>())) s.mitigations.push_back(parse_mitigation(m));
   s.target_fps = r["fps"].as<double>();
   s.clock_mhz = r["clock"].as<double>();
   s.board = r["board"].as<std::string>();

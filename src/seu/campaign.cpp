@@ -10,6 +10,7 @@
 #include "util/checksum.h"
 #include "util/error.h"
 #include "util/random.h"
+#include "util/strings.h"
 
 namespace sq {
 
@@ -48,11 +49,8 @@ uint64_t trial_seed(uint64_t seed, const std::string& key, int trial) {
 
 std::vector<size_t> selected_spaces(const DesignMemories& mem, const CampaignOptions& o) {
   for (const auto& u : o.units)
-    if (std::find(mem.units.begin(), mem.units.end(), u) == mem.units.end()) {
-      std::string all;
-      for (const auto& n : mem.units) all += (all.empty() ? "" : ", ") + n;
-      SQ_FAIL("seu: unit '" << u << "' is not in the design; its units: " << all);
-    }
+    SQ_CHECK(std::find(mem.units.begin(), mem.units.end(), u) != mem.units.end(),
+             "seu: unit '" << u << "' is not in the design; its units: " << join_list(mem.units));
   std::vector<size_t> out;
   for (size_t s = 0; s < mem.spaces.size(); ++s) {
     const FaultSpace& sp = mem.spaces[s];

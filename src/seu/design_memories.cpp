@@ -46,6 +46,10 @@ int64_t code_of_raw(const FaultSpace& s, uint64_t raw) {
   return static_cast<int64_t>(raw);
 }
 
+int64_t FaultSpace::flip(int64_t code, int64_t b) const {
+  return code_of_raw(*this, raw_bits(*this, code) ^ (uint64_t{1} << (b % element_bits)));
+}
+
 namespace {
 
 FaultSpace stream_space(const ExportGraph& g, const std::string& unit, const std::string& node) {

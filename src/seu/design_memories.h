@@ -47,6 +47,12 @@ struct FaultSpace {
   int64_t ecc_word_bits() const;
   // Bits an upset can land on in one copy: data bits, or codeword bits under ECC.
   int64_t stored_bits(bool ecc) const;
+  // The memory element holding bit `bit` of word `word`.
+  int64_t element_at(int64_t word, int64_t bit) const { return order[word * word_elements + bit / element_bits]; }
+  // The element holding data bit `bit` of the whole memory (no ECC), and that bit of it.
+  int64_t element_of_bit(int64_t bit) const { return element_at(bit / word_bits(), bit % word_bits()); }
+  // `code` with bit `b` of its stored form flipped.
+  int64_t flip(int64_t code, int64_t b) const;
 };
 
 // The element's code as stored (two's complement in element_bits; bipolar: 1 = +1) and back.

@@ -5,18 +5,16 @@
 #include <algorithm>
 #include <limits>
 
+#include "export/hls/units.h"
 #include "seu/secded.h"
 #include "util/error.h"
 
 namespace sq {
 
 struct FaultSimulator::Unit {
-  std::string name, in_value, out_value;
-  bool conv = false;
-  int64_t out_channels = 0, in_per_group = 0, kernel = 1, stride = 1, pad = 0, groups = 1;
-  int64_t weights_per_channel = 0;
-  const std::vector<int64_t>* codes = nullptr;  // weights [OC, IC/g, k, k]
-  int acc_bits = 0;                             // the HLS accumulator's signed width
+  std::string name, in_value, out_value;  // name: the unit's (its conv's, or the MultiThreshold's)
+  const ConvSpec* conv = nullptr;         // weights [OC, IC/g, k, k]; nullptr for a Thresholding unit
+  int acc_bits = 0;                       // the HLS accumulator's signed width
   // Whether every sum of products of W-bit weights (upset ones included) and the input
   // codes is exact in float32 (|sum| <= 2^24), else the upset channels run in float64.
   bool float32_exact = false;
@@ -110,18 +108,9 @@ FaultSimulator::FaultSimulator(const ExportGraph& g, const DesignMemories& mem, 
     if (conv && conv->op == OpType::Conv) {
       const ConvSpec& c = conv->conv;
       u->name = conv->name;
-      u->conv = true;
+      u->conv = &c;
       u->in_value = conv->inputs.at(0);
-      u->out_channels = c.out_channels;
-      u->in_per_group = c.in_per_group;
-      u->kernel = c.kernel;
-      u->stride = c.stride;
-      u->pad = c.pad;
-      u->groups = c.groups;
-      u->weights_per_channel = c.weights_per_channel();
-      u->codes = &c.codes;
-      const IntType& acc = graph_.value(conv->output).type;
-      u->acc_bits = acc.bits + (acc.is_signed ? 0 : 1);  // as the HLS generator declares it
+      u->acc_bits = hls_accumulator_bits(graph_.value(conv->output).type);
       const IntType& x = graph_.value(conv->inputs[0]).type;
       const double wmax = c.weight_type().bipolar ? 1 : std::ldexp(1.0, c.weight_bits - 1);
       const double xmax = std::max(std::abs(static_cast<double>(x.min())), std::abs(static_cast<double>(x.max())));
@@ -168,7 +157,7 @@ int64_t FaultSimulator::golden_element(size_t space, int64_t e) const {
   const auto it = unit_of_space_.find(space);
   SQ_CHECK(it != unit_of_space_.end(), "seu: memory space " << space << " belongs to no unit");
   const Unit& u = *units_[it->second];
-  if (mem_.spaces[space].target == FaultTarget::Weights) return u.codes->at(e);
+  if (mem_.spaces[space].target == FaultTarget::Weights) return u.conv->codes.at(e);
   const int64_t levels = mem_.spaces[space].word_elements;
   return u.mt->thresholds.at(e / levels).at(e % levels);
 }
@@ -208,9 +197,8 @@ FaultSimulator::Changes FaultSimulator::resolve(const std::vector<const Fault*>&
     };
     // Flips bit `bit` of word `word` (word bit order: element 0 in the low bits).
     auto flip_word_bit = [&](int64_t word, int64_t bit) {
-      const int64_t e = s.order[word * s.word_elements + bit / s.element_bits];
-      const uint64_t raw = raw_bits(s, code(e)) ^ (uint64_t{1} << (bit % s.element_bits));
-      changes[e] = code_of_raw(s, raw);
+      const int64_t e = s.element_at(word, bit);
+      changes[e] = s.flip(code(e), bit);
     };
     for (const auto& [where, bits] : words) {
       const auto [word, chunk] = where;
@@ -224,8 +212,7 @@ FaultSimulator::Changes FaultSimulator::resolve(const std::vector<const Fault*>&
       uint64_t data = 0;
       for (int i = 0; i < d; ++i) {
         const int64_t bit = first + i;
-        const int64_t e = s.order[word * s.word_elements + bit / s.element_bits];
-        if ((raw_bits(s, golden_code(e)) >> (bit % s.element_bits)) & 1) data |= uint64_t{1} << i;
+        if ((raw_bits(s, golden_code(s.element_at(word, bit))) >> (bit % s.element_bits)) & 1) data |= uint64_t{1} << i;
       }
       EccWord w = code_.encode(data);
       for (int b : bits) code_.flip(w, b);
@@ -252,16 +239,15 @@ torch::Tensor FaultSimulator::channel_outputs(const Unit& u, const torch::Tensor
   for (int64_t c : channels) {
     torch::Tensor acc;
     if (u.conv) {
-      std::vector<double> w(u.weights_per_channel);
-      for (int64_t j = 0; j < u.weights_per_channel; ++j) {
-        const int64_t e = c * u.weights_per_channel + j;
-        w[j] = static_cast<double>(changed_or(weights, e, u.codes->at(e)));
-      }
+      const ConvSpec& cs = *u.conv;
+      const int64_t per = cs.weights_per_channel();
+      std::vector<double> w(per);
+      for (int64_t j = 0; j < per; ++j) w[j] = static_cast<double>(changed_or(weights, c * per + j, cs.codes.at(c * per + j)));
       const auto type = u.float32_exact ? torch::kFloat32 : torch::kFloat64;
-      const torch::Tensor wt = torch::tensor(w, torch::kFloat64).reshape({1, u.in_per_group, u.kernel, u.kernel}).to(type);
-      const int64_t group = c / (u.out_channels / u.groups);
-      const torch::Tensor x = in.slice(1, group * u.in_per_group, (group + 1) * u.in_per_group).to(type);
-      acc = torch::conv2d(x, wt, {}, u.stride, u.pad).to(torch::kFloat64);
+      const torch::Tensor wt = torch::tensor(w, torch::kFloat64).reshape({1, cs.in_per_group, cs.kernel, cs.kernel}).to(type);
+      const int64_t group = c / (cs.out_channels / cs.groups);
+      const torch::Tensor x = in.slice(1, group * cs.in_per_group, (group + 1) * cs.in_per_group).to(type);
+      acc = torch::conv2d(x, wt, {}, cs.stride, cs.pad).to(torch::kFloat64);
       // ap_int<acc_bits> arithmetic wraps: an upset weight can leave the exact range.
       const double lo = -std::ldexp(1.0, u.acc_bits - 1), span = std::ldexp(1.0, u.acc_bits);
       acc = torch::remainder(acc - lo, span) + lo;
@@ -293,7 +279,7 @@ void FaultSimulator::apply_stream_faults(const std::string& value, int64_t a, in
     for (int64_t frame = std::max(a, f->first_frame); frame <= std::min(b - 1, f->last_frame); ++frame) {
       torch::Tensor row = gather(dirty, value, {frame}).contiguous();
       float* p = row.data_ptr<float>() + f->bit / s.element_bits;
-      *p = static_cast<float>(code_of_raw(s, raw_bits(s, static_cast<int64_t>(*p)) ^ (uint64_t{1} << (f->bit % s.element_bits))));
+      *p = static_cast<float>(s.flip(static_cast<int64_t>(*p), f->bit));
       Dirty& d = dirty[value];
       const auto pos = std::lower_bound(d.images.begin(), d.images.end(), frame);
       if (pos != d.images.end() && *pos == frame) {
@@ -307,9 +293,8 @@ void FaultSimulator::apply_stream_faults(const std::string& value, int64_t a, in
   }
 }
 
-void FaultSimulator::simulate_segment(int64_t a, int64_t b, const std::vector<const Fault*>& active, const Protection& p,
-                                      DirtyMap& dirty) const {
-  const Changes ch = resolve(active, p, nullptr, nullptr);
+void FaultSimulator::simulate_segment(int64_t a, int64_t b, const std::vector<const Fault*>& active, const Changes& ch,
+                                      const Protection& p, DirtyMap& dirty) const {
   for (size_t i = 0; i < steps_.size(); ++i) {
     const auto& st = steps_[i];
     switch (st.op) {
@@ -338,15 +323,12 @@ void FaultSimulator::simulate_segment(int64_t a, int64_t b, const std::vector<co
       }
       case OpType::MultiThreshold: {
         const Unit& u = *units_[unit_at_step_.at(i)];
-        const int copies = (u.weight_space >= 0 && p.tmr_on(mem_.spaces[u.weight_space])) ||
-                                   (u.threshold_space >= 0 && p.tmr_on(mem_.spaces[u.threshold_space]))
-                               ? 3
-                               : 1;
+        const int copies = p.tmr.count(u.name) ? 3 : 1;
         // The output channels an upset element feeds, in any copy.
         std::set<int64_t> channel_set;
         for (int r = 0; r < copies; ++r) {
           if (const auto* w = ch.find(u.weight_space, r))
-            for (const auto& [e, code] : *w) channel_set.insert(e / u.weights_per_channel);
+            for (const auto& [e, code] : *w) channel_set.insert(e / u.conv->weights_per_channel());
           if (const auto* t = ch.find(u.threshold_space, r))
             for (const auto& [e, code] : *t) channel_set.insert(e / mem_.spaces[u.threshold_space].word_elements);
         }
@@ -434,11 +416,9 @@ FaultEffect FaultSimulator::run(const std::vector<Fault>& faults, const Protecti
     if (c.first_frame <= c.last_frame) fs.push_back(c);
   }
   FaultEffect e;
-  {
-    std::vector<const Fault*> all;
-    for (const Fault& f : fs) all.push_back(&f);
-    resolve(all, p, &e.ecc_corrected, &e.ecc_detected);
-  }
+  std::vector<const Fault*> all;
+  for (const Fault& f : fs) all.push_back(&f);
+  const Changes all_changes = resolve(all, p, &e.ecc_corrected, &e.ecc_detected);
   // Frames split where a fault appears or goes: within a segment the same faults are present.
   std::vector<int64_t> cuts{0, frames_};
   for (const Fault& f : fs) {
@@ -456,7 +436,10 @@ FaultEffect FaultSimulator::run(const std::vector<Fault>& faults, const Protecti
       if (f.first_frame <= a && f.last_frame >= b - 1) active.push_back(&f);
     if (active.empty()) continue;
     DirtyMap dirty;
-    simulate_segment(a, b, active, p, dirty);
+    if (active.size() == all.size())  // every fault present (K persistent upsets: the only segment)
+      simulate_segment(a, b, active, all_changes, p, dirty);
+    else
+      simulate_segment(a, b, active, resolve(active, p, nullptr, nullptr), p, dirty);
     const auto it = dirty.find(output_);
     if (it == dirty.end()) continue;
     images.insert(images.end(), it->second.images.begin(), it->second.images.end());

@@ -81,8 +81,9 @@ class FaultSimulator {
 
   Changes resolve(const std::vector<const Fault*>& active, const Protection& p, int64_t* corrected,
                   int64_t* detected) const;
-  void simulate_segment(int64_t a, int64_t b, const std::vector<const Fault*>& active, const Protection& p,
-                        DirtyMap& dirty) const;
+  // Frames [a, b), where `active` (resolved into `changes`) are the faults present.
+  void simulate_segment(int64_t a, int64_t b, const std::vector<const Fault*>& active, const Changes& changes,
+                        const Protection& p, DirtyMap& dirty) const;
   torch::Tensor gather(const DirtyMap& dirty, const std::string& value, const std::vector<int64_t>& images) const;
   // The output channels `channels` of a unit on `in` [n, C, H, W] with one copy's upsets.
   torch::Tensor channel_outputs(const Unit& u, const torch::Tensor& in, const std::vector<int64_t>& channels,

@@ -6,6 +6,7 @@
 #include "seu/design_memories.h"
 #include "seu/secded.h"
 #include "util/error.h"
+#include "util/strings.h"
 
 namespace sq {
 
@@ -104,9 +105,9 @@ BudgetCheck check_budget(const FoldingPlan& plan, const std::vector<std::string>
   for (const auto& name : units) {
     const auto it = std::find_if(plan.units.begin(), plan.units.end(), [&](const FoldedUnit& fu) { return fu.unit.name == name; });
     if (it == plan.units.end()) {
-      std::string all;
-      for (const auto& fu : plan.units) all += (all.empty() ? "" : ", ") + fu.unit.name;
-      SQ_FAIL("seu: unit '" << name << "' is not in the folded design; its units: " << all);
+      std::vector<std::string> all;
+      for (const auto& fu : plan.units) all.push_back(fu.unit.name);
+      SQ_FAIL("seu: unit '" << name << "' is not in the folded design; its units: " << join_list(all));
     }
     const Resources base = unit_resources(it->unit, it->folding), with = mitigated_resources(*it, m);
     b.total.lut += with.lut - base.lut;

@@ -17,6 +17,7 @@
 #include "seu/seu_report.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/strings.h"
 
 namespace sq {
 
@@ -65,18 +66,11 @@ std::vector<std::string> units_to_protect(const std::string& spec, const DesignM
     for (int i = 0; i < k && i < static_cast<int>(ranked.size()); ++i) out.push_back(ranked[i].second);
     return out;
   }
-  std::vector<std::string> out;
-  std::stringstream ss(spec);
-  for (std::string name; std::getline(ss, name, ',');) {
-    if (name.empty()) continue;
-    if (std::find(memory_units.begin(), memory_units.end(), name) == memory_units.end()) {
-      std::string all;
-      for (const auto& n : memory_units) all += (all.empty() ? "" : ", ") + n;
-      SQ_FAIL("--protect: unit '" << name << "' has no weight or threshold memory in the design; allowed: none, all, "
-                                  << "top:K or units of " << all);
-    }
-    out.push_back(name);
-  }
+  const std::vector<std::string> out = split_list(spec);
+  for (const auto& name : out)
+    SQ_CHECK(std::find(memory_units.begin(), memory_units.end(), name) != memory_units.end(),
+             "--protect: unit '" << name << "' has no weight or threshold memory in the design; allowed: none, all, "
+                                 << "top:K or units of " << join_list(memory_units));
   return out;
 }
 

@@ -39,13 +39,12 @@ torch::Tensor brute_force(const sq::ExportGraph& g, const sq::DesignMemories& me
     for (const Fault& f : faults) {
       const sq::FaultSpace& s = mem.spaces[f.space];
       if (!s.is_memory() || frame < f.first_frame || frame > f.last_frame) continue;
-      const int64_t e = s.order[(f.bit / s.word_bits()) * s.word_elements + (f.bit % s.word_bits()) / s.element_bits];
-      const int b = static_cast<int>(f.bit % s.element_bits);
+      const int64_t e = s.element_of_bit(f.bit);
       for (auto& n : fg.nodes) {
         if (n.name != s.node) continue;
         int64_t& code = s.target == FaultTarget::Weights ? n.conv.codes[e]
                                                          : n.mt.thresholds.thresholds[e / s.word_elements][e % s.word_elements];
-        code = sq::code_of_raw(s, sq::raw_bits(s, code) ^ (uint64_t{1} << b));
+        code = s.flip(code, f.bit);
       }
     }
     for (auto& n : fg.nodes)
@@ -63,8 +62,7 @@ torch::Tensor brute_force(const sq::ExportGraph& g, const sq::DesignMemories& me
         if (s.is_memory() || frame < f.first_frame || frame > f.last_frame) continue;
         if (g.node(s.node).output != steps[i].output) continue;
         float* p = y.data_ptr<float>() + f.bit / s.element_bits;
-        *p = static_cast<float>(sq::code_of_raw(s, sq::raw_bits(s, static_cast<int64_t>(*p)) ^
-                                                       (uint64_t{1} << (f.bit % s.element_bits))));
+        *p = static_cast<float>(s.flip(static_cast<int64_t>(*p), f.bit));
       }
       values[steps[i].output] = y;
     }
@@ -81,8 +79,8 @@ bool accumulators_in_range(const sq::ExportGraph& g, const sq::DesignMemories& m
     const sq::FaultSpace& s = mem.spaces[f.space];
     if (s.target != FaultTarget::Weights) continue;
     auto& c = codes.emplace(s.node, g.node(s.node).conv.codes).first->second;
-    const int64_t e = s.order[(f.bit / s.word_bits()) * s.word_elements + (f.bit % s.word_bits()) / s.element_bits];
-    c[e] = sq::code_of_raw(s, sq::raw_bits(s, c[e]) ^ (uint64_t{1} << (f.bit % s.element_bits)));
+    const int64_t e = s.element_of_bit(f.bit);
+    c[e] = s.flip(c[e], f.bit);
   }
   for (const auto& [conv, c] : codes) {
     const sq::Node& n = g.node(conv);
@@ -95,6 +93,30 @@ bool accumulators_in_range(const sq::ExportGraph& g, const sq::DesignMemories& m
     }
   }
   return true;
+}
+
+TEST(FaultSpace, FlipsTheStoredBitsByHand) {
+  sq::FaultSpace s;
+  s.element_bits = 3;  // INT3: 011 -> 111 = -1, 101 = -3 -> 100 = -4
+  EXPECT_EQ(s.flip(3, 2), -1);
+  EXPECT_EQ(s.flip(-3, 0), -4);
+  s.is_signed = false;
+  s.element_bits = 4;  // UINT4: 0101 -> 1101
+  EXPECT_EQ(s.flip(5, 3), 13);
+  s.bipolar = true;
+  s.element_bits = 1;  // BIPOLAR: 1 = +1
+  EXPECT_EQ(s.flip(1, 0), -1);
+  EXPECT_EQ(s.flip(-1, 0), 1);
+  // Words: SIMD 2 elements of 3 bits, stored in the order the ROM packs them.
+  sq::FaultSpace w;
+  w.element_bits = 3;
+  w.word_elements = 2;
+  w.elements = 4;
+  w.order = {2, 0, 3, 1};
+  EXPECT_EQ(w.element_of_bit(0), 2);
+  EXPECT_EQ(w.element_of_bit(5), 0);
+  EXPECT_EQ(w.element_of_bit(6), 3);
+  EXPECT_EQ(w.element_of_bit(11), 1);
 }
 
 TEST(FaultSimulator, TheFaultFreeDesignIsNotConstant) {
@@ -163,7 +185,7 @@ TEST(FaultSimulator, AWeightUpsetChangesExactlyTheOutputsTheHandComputationGives
       }
       const int64_t e = oc * c.weights_per_channel() + ic;
       const int64_t old = c.codes[e];
-      const int64_t upset = sq::code_of_raw(s, sq::raw_bits(s, old) ^ (uint64_t{1} << b));
+      const int64_t upset = s.flip(old, b);
       // By hand: channel oc's accumulator gains (upset - old) x[ic], wrapped to acc_bits,
       // and its thresholds give the new code; every other code stays.
       torch::Tensor expect = gold.clone();

@@ -431,9 +431,8 @@ class PipelineWriter {
               words.push_back(weight_word(w, wbits, bipolar));
             }
         const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
-        // A signed accumulator one bit wider than an unsigned accumulator type.
         const IntType acc = g_.value(conv.output).type;
-        const int acc_bits = acc.bits + (acc.is_signed ? 0 : 1);
+        const int acc_bits = hls_accumulator_bits(acc);
         std::ostringstream comment;
         comment << u.name << ": " << unit_kind_name(u.kind) << " PE " << pe << " SIMD " << simd << ", weights "
                 << c.weight_type().name() << " (" << (fu.folding.block_ram ? "block RAM" : "LUTRAM") << "), multiplies in "

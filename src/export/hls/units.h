@@ -41,4 +41,8 @@ struct Unit {
 
 std::vector<Unit> dataflow_units(const ExportGraph& streamlined);
 
+// The width of the HLS accumulator (ap_int) of a conv whose accumulator datatype is
+// `acc`: its bits, one more when unsigned (the generated MVAU / VVAU accumulate signed).
+inline int hls_accumulator_bits(const IntType& acc) { return acc.bits + (acc.is_signed ? 0 : 1); }
+
 }  // namespace sq

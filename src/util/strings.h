@@ -1,0 +1,26 @@
+// Comma lists: what option values and error messages are made of.
+#pragma once
+
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace sq {
+
+// "a,,b" -> {"a", "b"} (empty items dropped).
+inline std::vector<std::string> split_list(const std::string& text, char sep = ',') {
+  std::vector<std::string> out;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, sep);)
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+// {"a", "b"} -> "a, b": the allowed values an error message lists.
+inline std::string join_list(const std::vector<std::string>& items, const std::string& sep = ", ") {
+  std::string out;
+  for (const auto& item : items) out += (out.empty() ? "" : sep) + item;
+  return out;
+}
+
+}  // namespace sq
