@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "train/metrics.h"
+#include "train/trainer.h"
 #include "util/error.h"
 
 namespace sq {
@@ -41,13 +42,8 @@ std::vector<Pose> PoseReadout::poses(const torch::Tensor& codes) const {
   const torch::Tensor f = (codes.to(torch::kFloat32) * static_cast<float>(scale_)).mean({2, 3});
   const torch::Tensor t = torch::linear(f, pos_w_, pos_b_).to(torch::kFloat64).contiguous();
   const torch::Tensor q = bins_.decode(torch::linear(f, ori_w_, ori_b_)).contiguous();
-  std::vector<Pose> out(codes.size(0));
-  for (int64_t i = 0; i < codes.size(0); ++i) {
-    const double* qi = q.data_ptr<double>() + 4 * i;
-    const double* ti = t.data_ptr<double>() + 3 * i;
-    out[i].q = Eigen::Quaterniond(qi[0], qi[1], qi[2], qi[3]);
-    out[i].t = Eigen::Vector3d(ti[0], ti[1], ti[2]);
-  }
+  std::vector<Pose> out;
+  for (int64_t i = 0; i < codes.size(0); ++i) out.push_back(pose_from_row(q, t, i));
   return out;
 }
 

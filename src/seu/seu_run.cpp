@@ -16,6 +16,7 @@
 #include "seu/pose_readout.h"
 #include "seu/seu_report.h"
 #include "util/error.h"
+#include "train/trainer.h"
 #include "util/fs.h"
 #include "util/strings.h"
 
@@ -88,15 +89,12 @@ FoldingPlan design_folding(const ExportGraph& g, const SeuOptions& o, const std:
 }
 
 std::vector<Pose> labelled_poses(const Batch& b, const std::string& data) {
-  std::vector<Pose> out(b.q.size(0));
-  const torch::Tensor q = b.q.to(torch::kFloat64).contiguous(), t = b.t.to(torch::kFloat64).contiguous();
-  for (int64_t i = 0; i < q.size(0); ++i) {
-    const double* qi = q.data_ptr<double>() + 4 * i;
-    const double* ti = t.data_ptr<double>() + 3 * i;
-    SQ_CHECK(ti[0] != 0 || ti[1] != 0 || ti[2] != 0,
+  std::vector<Pose> out;
+  for (int64_t i = 0; i < b.q.size(0); ++i) {
+    out.push_back(pose_from_row(b.q, b.t, i));
+    SQ_CHECK(out.back().t.norm() > 0,
              "seu: image '" << b.filenames.at(i) << "' of '" << data << "' has no pose label (ESA needs labels)");
-    out[i].q = Eigen::Quaterniond(qi[0], qi[1], qi[2], qi[3]).normalized();
-    out[i].t = Eigen::Vector3d(ti[0], ti[1], ti[2]);
+    out.back().q.normalize();
   }
   return out;
 }

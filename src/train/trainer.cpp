@@ -163,17 +163,6 @@ void copy_file_atomic(const std::string& from, const std::string& to) {
   fs::rename(tmp, to);
 }
 
-Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i) {
-  auto qa = q[i].to(torch::kFloat64).contiguous();
-  auto ta = t[i].to(torch::kFloat64).contiguous();
-  const double* qp = qa.data_ptr<double>();
-  const double* tp = ta.data_ptr<double>();
-  Pose p;
-  p.q = Eigen::Quaterniond(qp[0], qp[1], qp[2], qp[3]);
-  p.t = Eigen::Vector3d(tp[0], tp[1], tp[2]);
-  return p;
-}
-
 LoaderOptions loader_options(const ModelConfig& m, int batch, int workers, uint64_t seed) {
   LoaderOptions o;
   o.batch_size = batch;
@@ -215,6 +204,18 @@ std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const Tr
 }
 
 }  // namespace
+
+Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i) {
+  auto qa = q[i].to(torch::kFloat64).contiguous();
+  auto ta = t[i].to(torch::kFloat64).contiguous();
+  const double* qp = qa.data_ptr<double>();
+  const double* tp = ta.data_ptr<double>();
+  Pose p;
+  p.q = Eigen::Quaterniond(qp[0], qp[1], qp[2], qp[3]);
+  p.t = Eigen::Vector3d(tp[0], tp[1], tp[2]);
+  return p;
+}
+
 
 bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which) {
   torch::NoGradGuard g;

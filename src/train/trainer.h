@@ -127,6 +127,9 @@ struct ConstantPredictor {
 ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train);
 PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Sample>& samples);
 
+// Row i of q [B, 4] (scalar first) and t [B, 3] (a batch's labels, a head's output) as a Pose.
+Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i);
+
 // The evaluation split of a checkpoint: the split.json beside it (a run directory) when
 // there is one, else the dataset's deterministic split with the default seed.
 std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
