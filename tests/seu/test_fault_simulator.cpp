@@ -174,6 +174,7 @@ TEST(FaultSimulator, AWeightUpsetChangesExactlyTheOutputsTheHandComputationGives
     busy.push_back({-gold.select(1, oc).ne(0).sum().item<int64_t>(), oc});
   std::sort(busy.begin(), busy.end());
   int checked = 0;
+  int64_t sign_changed = 0;
   for (int64_t oc : {busy[0].second, busy[1].second, busy[2].second}) {
     for (int b : {s.element_bits - 1, 0}) {  // the sign bit, then the least significant
       // The input channel with the most non-zero codes: the upset is seen most there.
@@ -211,13 +212,14 @@ TEST(FaultSimulator, AWeightUpsetChangesExactlyTheOutputsTheHandComputationGives
       const sq::FaultEffect eff = f.sim->run({fault}, {});
       EXPECT_TRUE(torch::equal(f.sim->output_codes(eff).to(torch::kInt64), expect)) << "oc " << oc << " bit " << b;
       EXPECT_EQ(eff.codes_changed, changed);
-      if (b == s.element_bits - 1) {
-        EXPECT_GT(changed, 0) << "oc " << oc;  // a sign flip shows
-      }
+      if (b == s.element_bits - 1) sign_changed += changed;
       ++checked;
     }
   }
   EXPECT_EQ(checked, 6);
+  // Not vacuous: sign flips show. (One channel may still absorb its flip where its
+  // thresholds clip; which one depends on the CPU's float rounding of the model.)
+  EXPECT_GT(sign_changed, 0);
 }
 
 TEST(FaultSimulator, EqualsTheWholeFaultyDesignRunOnEveryFrame) {
