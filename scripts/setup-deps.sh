@@ -8,6 +8,7 @@ PACKAGES=(
   libonnx-dev libprotobuf-dev protobuf-compiler
   libgoogle-perftools-dev   # tcmalloc: the caching allocator linked into every binary
   libopenblas0-openmp       # BLAS behind libtorch's Linear layers (the heads); else the reference BLAS
+  iproute2                  # ip netns: the two-host data-parallel tests (scripts/two_hosts.sh)
   python3-torch python3-torchvision python3-numpy python3-onnx   # test-time cross-checks only
 )
 missing=()

@@ -19,8 +19,10 @@ foreach(folder ${TEST_FOLDERS})
         SPACEQUANT_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
         SPACEQUANT_PYTHON="/usr/bin/python3"
         SPACEQUANT_ALLOCATOR_NAME="${SPACEQUANT_ALLOCATOR_ACTIVE}")
+      # GOMP_SPINCOUNT as the CLI sets it (util/openmp_wait.h): the suite's hundreds of CLI
+      # runs then skip the re-execution; tests/util/test_cpus.cpp clears it to test that.
       gtest_discover_tests(test_${name} DISCOVERY_MODE PRE_TEST
-                           PROPERTIES LABELS ${name} TIMEOUT 900)
+                           PROPERTIES LABELS ${name} TIMEOUT 900 ENVIRONMENT "GOMP_SPINCOUNT=10000")
     endif()
   endif()
 endforeach()

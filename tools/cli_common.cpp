@@ -39,6 +39,35 @@ void require(const cxxopts::ParseResult& r, const std::string& flag) {
   SQ_CHECK(r.count(flag), "--" << flag << " is required");
 }
 
+void add_thread_options(cxxopts::Options& options, bool workers) {
+  options.add_options()("threads", "intra-op threads (0 = from the process's CPUs: OMP_NUM_THREADS, "
+                                   "SLURM_CPUS_PER_TASK, else its affinity mask; see spacequant info)",
+                        cxxopts::value<int>()->default_value("0"));
+  if (workers)
+    options.add_options()("workers", "loader threads: auto (from the process's CPUs) or N (0 = decode in the calling thread)",
+                          cxxopts::value<std::string>()->default_value("auto"));
+}
+
+int read_threads(const cxxopts::ParseResult& r) {
+  const int n = r["threads"].as<int>();
+  SQ_CHECK(n >= 0, "--threads " << n << " must be >= 0 (0 = from the process's CPUs)");
+  return n;
+}
+
+int read_workers(const cxxopts::ParseResult& r) {
+  const std::string v = r["workers"].as<std::string>();
+  if (v == "auto") return -1;
+  size_t used = 0;
+  int n = -1;
+  try {
+    n = std::stoi(v, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  SQ_CHECK(used == v.size() && n >= 0 && n <= 1024, "--workers '" << v << "': allowed: auto or an integer 0..1024");
+  return n;
+}
+
 void add_data_parallel_options(cxxopts::Options& options) {
   options.add_options("data parallel (launched by torchrun or srun)")
     ("dist-backend", "gloo or nccl (default: nccl on CUDA, gloo on the CPU)", cxxopts::value<std::string>()->default_value(""))

@@ -20,6 +20,12 @@ std::vector<double> parse_number_list(const std::string& flag, const std::string
 // Requires a flag to be present; error names it.
 void require(const cxxopts::ParseResult& r, const std::string& flag);
 
+// --threads N (0 = chosen from the process's CPUs, util/cpus.h) and, with `workers`,
+// --workers auto|N (loader threads; 0 = decode in the calling thread).
+void add_thread_options(cxxopts::Options& options, bool workers = true);
+int read_threads(const cxxopts::ParseResult& r);
+int read_workers(const cxxopts::ParseResult& r);  // -1 = auto
+
 // Data parallel under torchrun / srun: --dist-backend, --dist-timeout, --sync-bn.
 void add_data_parallel_options(cxxopts::Options& options);
 void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c);

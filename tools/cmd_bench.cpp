@@ -22,12 +22,11 @@ int bench(int argc, char** argv) {
     ("image-size", "HxW", cxxopts::value<std::string>()->default_value("240x240"))
     ("ori-bins", "orientation bins per axis", cxxopts::value<int>()->default_value("16"))
     ("width-mult", "width multiplier", cxxopts::value<double>()->default_value("1.0"))
-    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
     ("warmup", "untimed steps", cxxopts::value<int>()->default_value("2"))
     ("steps", "timed steps", cxxopts::value<int>()->default_value("10"))
     ("data", "dataset for the loader benchmark", cxxopts::value<std::string>()->default_value(""))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("trials", "seu: upset trials per step (on --batch frames)", cxxopts::value<int>()->default_value("100"));
+  add_thread_options(o);
   o.parse_positional({"what"});
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -43,11 +42,11 @@ int bench(int argc, char** argv) {
   c.image_w = s.w;
   c.ori_bins = r["ori-bins"].as<int>();
   c.width_mult = r["width-mult"].as<double>();
-  c.threads = r["threads"].as<int>();
+  c.threads = read_threads(r);
   c.warmup = r["warmup"].as<int>();
   c.steps = r["steps"].as<int>();
   c.data = r["data"].as<std::string>();
-  c.workers = r["workers"].as<int>();
+  c.workers = read_workers(r);
   c.trials = r["trials"].as<int>();
   const auto result = run_bench(c);
   if (Distributed::instance().rank() == 0) std::printf("%s\n", result.dump().c_str());

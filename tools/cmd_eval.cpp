@@ -9,7 +9,7 @@
 #include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/fs.h"
-#include "util/progress.h"
+#include "util/cpus.h"
 
 namespace sq::cli {
 
@@ -21,9 +21,8 @@ void add_model_data_options(cxxopts::Options& o, const std::string& default_spli
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
     ("checkpoint", "checkpoint (.pt)", cxxopts::value<std::string>())
     ("split", "val, train, test or real_test", cxxopts::value<std::string>()->default_value(default_split))
-    ("batch", "batch size", cxxopts::value<int>()->default_value("16"))
-    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"));
+    ("batch", "batch size", cxxopts::value<int>()->default_value("16"));
+  add_thread_options(o);
   if (engines)
     o.add_options()
       ("engine", "torch (the model in libtorch: Float32, or a quantized checkpoint's exact evaluation) or int (the "
@@ -43,7 +42,7 @@ struct ModelData {
 ModelData open_model_data(const cxxopts::ParseResult& r) {
   require(r, "data");
   require(r, "checkpoint");
-  set_threads(r["threads"].as<int>());
+  set_threads(read_threads(r));
   const std::string ckpt = r["checkpoint"].as<std::string>();
   ModelData m;
   m.dataset = open_dataset(r["data"].as<std::string>());
@@ -54,7 +53,7 @@ ModelData open_model_data(const cxxopts::ParseResult& r) {
   LoaderOptions lo;
   lo.batch_size = r["batch"].as<int>();
   lo.image_size = ImageSize{m.loaded.meta.model.image_h, m.loaded.meta.model.image_w};
-  lo.workers = r["workers"].as<int>();
+  lo.workers = read_workers(r);
   m.loader = std::make_unique<DataLoader>(m.samples, m.dataset.camera, lo);
   return m;
 }

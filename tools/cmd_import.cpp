@@ -11,7 +11,7 @@
 #include "train/checkpoint.h"
 #include "util/error.h"
 #include "util/fs.h"
-#include "util/progress.h"
+#include "util/cpus.h"
 
 namespace sq::cli {
 
@@ -30,7 +30,7 @@ int import_weights(int argc, char** argv) {
        cxxopts::value<std::string>()->default_value("240x240"))
       ("partial", "allow missing and unexpected keys (reported); shapes must still match")
       ("force", "overwrite --out")
-      ("threads", "intra-op threads", cxxopts::value<int>()->default_value("0"))
+      ("threads", "intra-op threads (0 = from the process's CPUs)", cxxopts::value<int>()->default_value("0"))
       ("h,help", "show this help");
   const auto args = opts.parse(argc, argv);
   if (args.count("help")) {

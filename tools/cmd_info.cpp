@@ -4,13 +4,16 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "train/checkpoint.h"
 #include "util/allocator.h"
+#include "util/cpus.h"
 #include "util/error.h"
+#include "util/openmp_wait.h"
 
 namespace sq::cli {
 
@@ -28,6 +31,7 @@ int info(int argc, char** argv) {
        cxxopts::value<std::string>()->default_value(""))
       ("json", "print JSON instead of a table")
       ("h,help", "show this help");
+  add_thread_options(opts);
   const auto args = opts.parse(argc, argv);
   if (args.count("help")) {
     std::cout << opts.help() << "\n";
@@ -57,12 +61,30 @@ int info(int argc, char** argv) {
   const std::string bits = args["bits"].as<std::string>();
   const LayerTable table = LayerTable::build(config);
   const LayerTable::BitsFn layer_bits = BitWidthConfig::load(bits, table).bits_fn();
+  // What a command started the same way would run with (a data-parallel rank divides
+  // the CPUs among its node's ranks; info runs alone).
+  const ThreadChoice threads = choose_threads(read_threads(args));
+  const int workers = choose_workers(read_workers(args));
+  const OpenMpWait wait = openmp_wait();
   if (args.count("json")) {
-    std::cout << table.to_json(layer_bits).dump(2) << "\n";
+    nlohmann::json j = table.to_json(layer_bits);
+    j["threads"] = threads.threads;
+    j["threads_from"] = threads.from;
+    j["threads_detail"] = threads.detail;
+    j["workers"] = workers;
+    j["affinity_cpus"] = affinity_cpus();
+    j["online_cpus"] = online_cpus();
+    j["openmp"] = {{"OMP_WAIT_POLICY", wait.wait_policy}, {"GOMP_SPINCOUNT", wait.spin_count}, {"set_by", wait.set_by}};
+    j["allocator"] = active_allocator();
+    std::cout << j.dump(2) << "\n";
   } else {
     std::cout << "Mobile-URSONet backbone, width " << config.width_mult << ", input "
               << config.image_h << "x" << config.image_w << ", bits " << bits << "\n"
               << "allocator: " << active_allocator() << "\n"
+              << "threads: " << describe(threads) << ", loader workers " << workers << "\n"
+              << "OpenMP waiting: " << (wait.wait_policy.empty() ? "" : "OMP_WAIT_POLICY=" + wait.wait_policy + " ")
+              << (wait.spin_count.empty() ? "" : "GOMP_SPINCOUNT=" + wait.spin_count + " ") << "(" << wait.set_by
+              << ")\n"
               << table.to_text(layer_bits);
   }
   return 0;

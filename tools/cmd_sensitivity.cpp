@@ -43,9 +43,8 @@ int run(int argc, char** argv) {
     ("seed", "seed of split, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
     ("no-augment", "disable training augmentation")
     ("keep-checkpoints", "keep each run's last.pt / best.pt")
-    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  add_thread_options(o);
   add_data_parallel_options(o);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -77,8 +76,8 @@ int run(int argc, char** argv) {
   t.calib_steps = r["calib-steps"].as<int>();
   t.seed = r["seed"].as<uint64_t>();
   t.augment = r.count("no-augment") == 0;
-  t.threads = r["threads"].as<int>();
-  t.workers = r["workers"].as<int>();
+  t.threads = read_threads(r);
+  t.workers = read_workers(r);
   t.device = r["device"].as<std::string>();
   read_data_parallel_options(r, t);
   const SweepSummary s = run_sweep(c);

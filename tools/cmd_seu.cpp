@@ -4,7 +4,7 @@
 #include "commands.h"
 #include "seu/seu_report.h"
 #include "seu/seu_run.h"
-#include "util/progress.h"
+#include "util/cpus.h"
 #include "util/strings.h"
 
 namespace sq::cli {
@@ -45,14 +45,14 @@ int seu(int argc, char** argv) {
      cxxopts::value<double>()->default_value("187.5"))
     ("board", "zcu104 or ultra96", cxxopts::value<std::string>()->default_value("zcu104"))
     ("max-utilization", "of every board resource", cxxopts::value<double>()->default_value("0.85"))
-    ("threads", "threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
     ("force", "write into a non-empty --out");
+  add_thread_options(o, false);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "export");
   require(r, "data");
   require(r, "out");
-  set_threads(r["threads"].as<int>());
+  set_threads(read_threads(r));
   SeuOptions s;
   for (const auto& e : r["export"].as<std::vector<std::string>>()) s.exports.push_back(parse_seu_export(e));
   s.data = r["data"].as<std::string>();

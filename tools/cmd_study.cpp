@@ -35,9 +35,8 @@ int study(int argc, char** argv) {
     ("clock-mhz", "accelerator clock", cxxopts::value<double>())
     ("board", "zcu104 or ultra96", cxxopts::value<std::string>())
     ("seed", "split, shuffling, augmentation, init", cxxopts::value<uint64_t>())
-    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  add_thread_options(o);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "out");
@@ -70,8 +69,8 @@ int study(int argc, char** argv) {
   if (r.count("clock-mhz")) c.clock_mhz = r["clock-mhz"].as<double>();
   if (r.count("board")) c.board = r["board"].as<std::string>();
   if (r.count("seed")) c.seed = r["seed"].as<uint64_t>();
-  c.threads = r["threads"].as<int>();
-  c.workers = r["workers"].as<int>();
+  c.threads = read_threads(r);
+  c.workers = read_workers(r);
   c.device = r["device"].as<std::string>();
   const StudyResult res = run_study(c);
   std::printf("study: %zu stages ran, %zu were done before; report: %s\n", res.ran.size(), res.skipped.size(),

@@ -59,8 +59,8 @@ int synth(int argc, char** argv) {
     ("background", "fraction of images with an Earth-like background", cxxopts::value<double>()->default_value("0.3"))
     ("noise", "sensor noise standard deviation, gray levels", cxxopts::value<double>()->default_value("3"))
     ("jpeg-quality", "JPEG quality 1..100", cxxopts::value<int>()->default_value("95"))
-    ("threads", "worker threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
     ("force", "write into a non-empty output directory");
+  add_thread_options(options, false);
   // clang-format on
   cxxopts::ParseResult args;
   if (!parse_or_help(options, argc, argv, args)) return 0;
@@ -79,7 +79,7 @@ int synth(int argc, char** argv) {
   o.background_prob = args["background"].as<double>();
   o.noise_sigma = args["noise"].as<double>();
   o.jpeg_quality = args["jpeg-quality"].as<int>();
-  o.threads = args["threads"].as<int>();
+  o.threads = read_threads(args);
   o.force = args.count("force") > 0;
 
   render_dataset(o);

@@ -40,9 +40,8 @@ int train(int argc, char** argv) {
     ("resume", "continue the run in --out from last.pt")
     ("stop-after", "stop after this many epochs in total (resume later)", cxxopts::value<int>()->default_value("0"))
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"))
-    ("threads", "intra-op threads (0 = all cores)", cxxopts::value<int>()->default_value("0"))
-    ("workers", "loader threads", cxxopts::value<int>()->default_value("2"))
     ("force", "overwrite a non-empty run directory");
+  add_thread_options(o);
   add_data_parallel_options(o);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -77,8 +76,8 @@ int train(int argc, char** argv) {
   c.augment = r.count("no-augment") == 0;
   c.stop_after = r["stop-after"].as<int>();
   c.device = r["device"].as<std::string>();
-  c.threads = r["threads"].as<int>();
-  c.workers = r["workers"].as<int>();
+  c.threads = read_threads(r);
+  c.workers = read_workers(r);
   c.force = r.count("force") > 0;
   read_data_parallel_options(r, c);
 

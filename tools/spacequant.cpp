@@ -10,6 +10,7 @@
 #include "commands.h"
 #include "util/allocator.h"
 #include "util/error.h"
+#include "util/openmp_wait.h"
 
 namespace {
 
@@ -44,6 +45,10 @@ void usage() {
 }
 
 }  // namespace
+
+// Before any library initializer (libgomp's reads the environment): util/openmp_wait.h.
+static void openmp_defaults(int, char** argv, char** envp) { sq::apply_openmp_wait_defaults(argv, envp); }
+__attribute__((section(".preinit_array"), used)) static void (*const kPreinit)(int, char**, char**) = openmp_defaults;
 
 int main(int argc, char** argv) {
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {

@@ -25,7 +25,8 @@
 #include "train/orientation.h"
 #include "util/allocator.h"
 #include "util/error.h"
-#include "util/progress.h"
+#include "util/cpus.h"
+#include "util/shared_cpus.h"
 
 namespace sq {
 
@@ -39,9 +40,13 @@ double peak_rss_mb() {
 
 // Times `step` after `warmup` untimed calls; fills the common fields.
 nlohmann::json time_steps(const BenchConfig& c, const std::function<void()>& step) {
-  for (int i = 0; i < c.warmup; ++i) step();
+  for (int i = 0; i < c.warmup; ++i) {
+    adapt_threads();
+    step();
+  }
   std::vector<double> s;
   for (int i = 0; i < c.steps; ++i) {
+    adapt_threads();  // as training's loader does between batches; outside the timing
     auto t0 = std::chrono::steady_clock::now();
     step();
     s.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());

@@ -19,11 +19,11 @@ struct BenchConfig {
   int image_h = 240, image_w = 240;
   int ori_bins = 16;
   double width_mult = 1.0;
-  int threads = 0;   // 0 = all cores
+  int threads = 0;   // 0 = from the process's CPUs
   int warmup = 2;
   int steps = 10;
   std::string data;  // loader: dataset to decode (required for "loader")
-  int workers = 2;   // loader threads
+  int workers = -1;  // loader threads; -1 = from the CPUs
   int trials = 100;  // seu: trials per step (one design-scope campaign on `batch` frames)
 };
 

@@ -11,8 +11,10 @@
 #include <mutex>
 #include <thread>
 
+#include "util/cpus.h"
 #include "util/error.h"
 #include "util/random.h"
+#include "util/shared_cpus.h"
 
 namespace sq {
 
@@ -170,7 +172,8 @@ struct DataLoader::Impl {
 DataLoader::DataLoader(std::vector<Sample> samples, Camera camera, LoaderOptions options)
     : impl_(std::make_unique<Impl>()) {
   SQ_CHECK(options.batch_size >= 1, "loader batch_size must be >= 1, got " << options.batch_size);
-  SQ_CHECK(options.workers >= 0, "loader workers must be >= 0, got " << options.workers);
+  SQ_CHECK(options.workers >= -1, "loader workers must be >= 0 (or -1: from the CPUs), got " << options.workers);
+  if (options.workers < 0) options.workers = choose_workers(-1);
   SQ_CHECK(options.prefetch >= 1, "loader prefetch must be >= 1, got " << options.prefetch);
   SQ_CHECK(options.image_size.h >= 1 && options.image_size.w >= 1,
            "loader image size must be positive, got " << options.image_size.h << "x" << options.image_size.w);
@@ -189,6 +192,9 @@ DataLoader::~DataLoader() { impl_->stop_workers(); }
 void DataLoader::start_epoch(int epoch) { impl_->start(epoch); }
 
 bool DataLoader::next(Batch& out) {
+  // Between batches no parallel region runs on the consuming thread: where the threads
+  // follow the other processes' use of the CPUs (util/shared_cpus.h).
+  adapt_threads();
   Impl& m = *impl_;
   if (m.epoch < 0) m.start(0);
   if (m.consumed >= m.n_batches) return false;

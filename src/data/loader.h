@@ -30,7 +30,7 @@ struct LoaderOptions {
   bool shuffle = false;
   bool augment = false;
   AugmentOptions augment_options;
-  int workers = 2;   // decoding threads
+  int workers = -1;  // decoding threads; -1 = from the process's CPUs, 0 = in the calling thread
   int prefetch = 4;  // batches decoded ahead
   uint64_t seed = 0;
   bool drop_last = false;

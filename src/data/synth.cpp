@@ -14,6 +14,7 @@
 #include "util/error.h"
 #include "util/random.h"
 #include "util/fs.h"
+#include "util/cpus.h"
 #include "util/progress.h"
 
 namespace sq {
@@ -192,7 +193,7 @@ void render_dataset(const SynthOptions& opts) {
       failed = true;
     }
   };
-  const int n_threads = std::max(1, std::min<int>(o.threads > 0 ? o.threads : default_threads(),
+  const int n_threads = std::max(1, std::min<int>(choose_threads(o.threads).threads,
                                                   static_cast<int>(jobs.size())));
   std::vector<std::thread> pool;
   for (int i = 0; i < n_threads; ++i) pool.emplace_back(worker);

@@ -12,9 +12,10 @@
 #include "quant/bitwidth_config.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
+#include "util/cpu_share.h"
+#include "util/cpus.h"
 #include "util/error.h"
 #include "util/fs.h"
-#include "util/progress.h"
 
 namespace fs = std::filesystem;
 
@@ -125,7 +126,7 @@ PlannedRun plan_layer(const SweepConfig& c, const BitWidthConfig& base, const La
   return p;
 }
 
-SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRun& p) {
+SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRun& p, int cpu_sharers) {
   const auto t0 = std::chrono::steady_clock::now();
   const std::string configs = join_path(c.out, "configs");
   fs::create_directories(configs);
@@ -136,6 +137,7 @@ SweepRow run_one(const SweepConfig& c, const ModelConfig& model, const PlannedRu
   dist.barrier("sweep run config");
 
   TrainConfig t = c.train;
+  t.cpu_sharers = cpu_sharers;
   t.out = join_path(join_path(c.out, "runs"), p.dir_name);
   t.init = c.init;
   t.bits = bits_path;
@@ -200,7 +202,15 @@ SweepSummary run_sweep(const SweepConfig& c) {
     return SweepSummary{};
   }
   if (writer) fs::create_directories(c.out);
-  set_threads(c.train.threads);
+  // Shards started together on one node divide its CPUs (rank 0 of each registers).
+  std::unique_ptr<CpuShare> share;
+  if (writer) share = std::make_unique<CpuShare>(join_path(c.out, ".cpu-share"));
+  const auto take_share = [&] {
+    const int n = share ? share->sharers() : 1;
+    const ThreadChoice t = set_threads(c.train.threads, n * dist.env().local_world_size);
+    if (writer) std::fprintf(stderr, "sensitivity: threads %s\n", describe(t).c_str());
+    return n;
+  };
 
   std::vector<int> layers = c.layers;
   if (layers.empty())
@@ -230,6 +240,7 @@ SweepSummary run_sweep(const SweepConfig& c) {
     for (const auto& p : plan)
       if (!p.row.is_baseline() && !done.count(p.row.key())) missing.push_back(p.row.layer);
     SweepRow baseline = plan.front().row;
+    take_share();
     const auto rows = hessian_rows(estimator_config(c, model), missing, c.probe.bits, c.base, &baseline);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     baseline.seconds = seconds;
@@ -252,7 +263,8 @@ SweepSummary run_sweep(const SweepConfig& c) {
                    p.row.is_baseline() ? p.dir_name.c_str() : ("layer " + std::to_string(p.row.layer) + " (" + p.row.name + ")").c_str(),
                    p.row.is_baseline() ? c.base.c_str() : p.row.probe.c_str());
       const auto r0 = std::chrono::steady_clock::now();
-      SweepRow r = ptq ? ptq->measure(p.row, p.bits) : run_one(c, model, p);
+      const int sharers = take_share();  // again before each run: a neighbour may have finished
+      SweepRow r = ptq ? ptq->measure(p.row, p.bits) : run_one(c, model, p, sharers);
       r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
       record(r);
       const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -14,6 +14,7 @@
 #include "quant/bitwidth_config.h"
 #include "sensitivity/ranking.h"
 #include "study/study.h"
+#include "util/cpus.h"
 #include "util/fs.h"
 
 namespace sq {
@@ -30,7 +31,9 @@ std::string machine() {
       model = line.substr(line.find(':') + 2);
       break;
     }
-  return model + ", " + std::to_string(std::thread::hardware_concurrency()) + " threads";
+  const int cpus = affinity_cpus();  // the process's CPUs, not the machine's
+  return model + ", " + std::to_string(cpus) + " CPU" + (cpus == 1 ? "" : "s") + " (of " +
+         std::to_string(online_cpus()) + ")";
 }
 
 std::string fmt(const char* f, double v) {

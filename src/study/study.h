@@ -51,7 +51,7 @@ struct StudyConfig {
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
   uint64_t seed = 1001;
-  int threads = 0, workers = 2;
+  int threads = 0, workers = -1;  // 0 / -1: from the process's CPUs (util/cpus.h)
   std::string device = "cpu";
   bool resume = false, force = false;
 

@@ -1,30 +1,56 @@
 #include "train/dist_env.h"
 
-#include <cstdlib>
+#include <arpa/inet.h>
+#include <netdb.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <vector>
 
 #include "util/error.h"
 
 namespace sq {
 
-namespace {
-
-int int_var(const EnvLookup& lookup, const char* name, int lo, int hi, int fallback) {
-  const char* v = lookup(name);
-  if (!v) return fallback;
-  const std::string s = v;
-  size_t pos = 0;
-  long value = -1;
-  try {
-    value = std::stol(s, &pos);
-  } catch (const std::exception&) {
-    pos = 0;
+std::string local_address_towards(const std::string& host, int port) {
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_DGRAM;
+  addrinfo* found = nullptr;
+  const int rc = ::getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &found);
+  SQ_CHECK(rc == 0 && found, "data parallel: the master address '" << host << "' does not resolve ("
+                                                                   << ::gai_strerror(rc)
+                                                                   << "); check MASTER_ADDR or SLURM_JOB_NODELIST");
+  std::string error = "no address";
+  // IPv4 first: "localhost" often lists ::1 first, and IPv4 is what the peers expect.
+  std::vector<addrinfo*> order;
+  for (int pass = 0; pass < 2; ++pass)
+    for (addrinfo* a = found; a; a = a->ai_next)
+      if ((a->ai_family == AF_INET) == (pass == 0)) order.push_back(a);
+  for (addrinfo* a : order) {
+    const int fd = ::socket(a->ai_family, SOCK_DGRAM, 0);
+    if (fd < 0) continue;
+    sockaddr_storage local{};
+    socklen_t len = sizeof local;
+    if (::connect(fd, a->ai_addr, a->ai_addrlen) == 0 &&
+        ::getsockname(fd, reinterpret_cast<sockaddr*>(&local), &len) == 0) {
+      ::close(fd);
+      ::freeaddrinfo(found);
+      char text[INET6_ADDRSTRLEN] = {0};
+      const void* where = local.ss_family == AF_INET6
+                              ? static_cast<const void*>(&reinterpret_cast<sockaddr_in6*>(&local)->sin6_addr)
+                              : static_cast<const void*>(&reinterpret_cast<sockaddr_in*>(&local)->sin_addr);
+      ::inet_ntop(local.ss_family, where, text, sizeof text);
+      return text;
+    }
+    error = std::strerror(errno);
+    ::close(fd);
   }
-  SQ_CHECK(!s.empty() && pos == s.size() && value >= lo && value <= hi,
-           "environment variable " << name << "='" << s << "' is not an integer in " << lo << ".." << hi);
-  return static_cast<int>(value);
+  ::freeaddrinfo(found);
+  SQ_FAIL("data parallel: no route from this host to the master '" << host << "' (" << error
+                                                                   << "); check MASTER_ADDR or SLURM_JOB_NODELIST");
 }
-
-}  // namespace
 
 std::string first_slurm_host(const std::string& nodelist) {
   // The first entry ends at a comma outside brackets.
@@ -54,23 +80,23 @@ DistEnv read_dist_env(const EnvLookup& lookup) {
   if (torchrun) {
     SQ_CHECK(lookup("WORLD_SIZE") && lookup("RANK"), "torchrun environment: RANK and WORLD_SIZE must both be set");
     e.launcher = "torchrun";
-    e.world_size = int_var(lookup, "WORLD_SIZE", 1, 1 << 20, 1);
-    e.rank = int_var(lookup, "RANK", 0, e.world_size - 1, 0);
-    e.local_rank = int_var(lookup, "LOCAL_RANK", 0, e.world_size - 1, e.rank);
-    e.local_world_size = int_var(lookup, "LOCAL_WORLD_SIZE", 1, e.world_size, e.world_size);
+    e.world_size = env_int(lookup, "WORLD_SIZE", 1, 1 << 20, 1);
+    e.rank = env_int(lookup, "RANK", 0, e.world_size - 1, 0);
+    e.local_rank = env_int(lookup, "LOCAL_RANK", 0, e.world_size - 1, e.rank);
+    e.local_world_size = env_int(lookup, "LOCAL_WORLD_SIZE", 1, e.world_size, e.world_size);
     const char* agent = lookup("TORCHELASTIC_USE_AGENT_STORE");
     e.agent_store = agent && std::string(agent) == "True";
-    e.restart_count = int_var(lookup, "TORCHELASTIC_RESTART_COUNT", 0, 1 << 20, 0);
+    e.restart_count = env_int(lookup, "TORCHELASTIC_RESTART_COUNT", 0, 1 << 20, 0);
   } else if (slurm) {
     e.launcher = "slurm";
-    e.world_size = int_var(lookup, "SLURM_NTASKS", 1, 1 << 20, 1);
-    e.rank = int_var(lookup, "SLURM_PROCID", 0, e.world_size - 1, 0);
-    e.local_rank = int_var(lookup, "SLURM_LOCALID", 0, e.world_size - 1, 0);
+    e.world_size = env_int(lookup, "SLURM_NTASKS", 1, 1 << 20, 1);
+    e.rank = env_int(lookup, "SLURM_PROCID", 0, e.world_size - 1, 0);
+    e.local_rank = env_int(lookup, "SLURM_LOCALID", 0, e.world_size - 1, 0);
     if (const char* per_node = lookup("SLURM_NTASKS_PER_NODE")) {
       // "2" or "2(x3)" (2 tasks on each of 3 nodes) or "2(x3),1": this node's count first.
       const std::string first = std::string(per_node).substr(0, std::string(per_node).find_first_of("(,"));
       const char* name = "SLURM_NTASKS_PER_NODE";
-      e.local_world_size = int_var([&](const char*) { return first.c_str(); }, name, 1, e.world_size, 1);
+      e.local_world_size = env_int([&](const char*) { return first.c_str(); }, name, 1, e.world_size, 1);
     }
     const char* nodes = lookup("SLURM_JOB_NODELIST") ? lookup("SLURM_JOB_NODELIST") : lookup("SLURM_NODELIST");
     if (nodes) e.master_addr = first_slurm_host(nodes);
@@ -81,7 +107,7 @@ DistEnv read_dist_env(const EnvLookup& lookup) {
     SQ_CHECK(*addr, "environment variable MASTER_ADDR is empty");
     e.master_addr = addr;
   }
-  e.master_port = int_var(lookup, "MASTER_PORT", 1, 65535, 29500);
+  e.master_port = env_int(lookup, "MASTER_PORT", 1, 65535, 29500);
   return e;
 }
 

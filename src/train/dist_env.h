@@ -8,9 +8,9 @@
 // (world size 1): nothing changes. No torch here: train/distributed.h joins the group.
 #pragma once
 
-#include <cstdlib>
-#include <functional>
 #include <string>
+
+#include "util/env.h"
 
 namespace sq {
 
@@ -28,10 +28,15 @@ struct DistEnv {
   bool distributed() const { return world_size > 1; }
 };
 
-// `lookup` returns a variable's value or nullptr (std::getenv by default). Errors name
-// the variable, its value and what is allowed.
-using EnvLookup = std::function<const char*(const char*)>;
-DistEnv read_dist_env(const EnvLookup& lookup = [](const char* name) { return static_cast<const char*>(std::getenv(name)); });
+// `lookup` returns a variable's value or nullptr (the process's environment by default).
+// Errors name the variable, its value and what is allowed.
+DistEnv read_dist_env(const EnvLookup& lookup = process_env);
+
+// The local address this host uses to reach `host` (the routing table's choice, read by
+// connecting a UDP socket; nothing is sent): the address Gloo binds to, so every rank
+// advertises one its peers can reach, whatever the machine's hostname resolves to.
+// Errors name the host and why it cannot be reached.
+std::string local_address_towards(const std::string& host, int port);
 
 // The first host of a SLURM node list: "node[01-04,07],gpu3" -> "node01", "a,b" -> "a".
 std::string first_slurm_host(const std::string& nodelist);

@@ -35,10 +35,6 @@ constexpr auto kHeartbeat = std::chrono::milliseconds(1000);
 constexpr auto kHeartbeatWindow = std::chrono::milliseconds(3500);  // > 3 beats: a rank that stopped
 
 
-bool is_loopback(const std::string& host) {
-  return host == "localhost" || host.rfind("127.", 0) == 0 || host == "::1";
-}
-
 c10::intrusive_ptr<c10d::TCPStore> connect_store(const DistEnv& env, bool server, std::chrono::milliseconds timeout) {
   c10d::TCPStoreOptions o;
   o.port = static_cast<std::uint16_t>(env.master_port);
@@ -61,6 +57,7 @@ struct Distributed::Impl {
   DistEnv env;
   DistOptions options;
   std::string backend = "none";
+  std::string gloo_address;  // what Gloo bound to, for the start line
   torch::Device comm_device = torch::kCPU;  // NCCL reduces on this rank's GPU
   c10::intrusive_ptr<c10d::TCPStore> store;
   c10::intrusive_ptr<c10d::ProcessGroup> pg;
@@ -155,12 +152,16 @@ Distributed::Distributed(const DistEnv& env, const DistOptions& options, const s
     if (backend == "gloo") {
 #ifdef SQ_HAVE_GLOO
       auto o = c10d::ProcessGroupGloo::Options::create(m.timeout());
-      if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME"))
+      // The user's interface, else the address that routes to the master: Gloo's own
+      // default (the address the hostname resolves to, else loopback) breaks wherever
+      // the hostname maps to another interface, or to none, as inside a namespace.
+      if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME")) {
+        m.gloo_address = std::string("interface ") + ifname;
         o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
-      else if (is_loopback(env.master_addr))
-        o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
-      else
-        o->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      } else {
+        m.gloo_address = local_address_towards(env.master_addr, env.master_port);
+        o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(m.gloo_address));
+      }
       o->threads = 2;
       m.pg = c10::make_intrusive<c10d::ProcessGroupGloo>(pg_store, env.rank, env.world_size, o);
 #else
@@ -185,8 +186,9 @@ Distributed::Distributed(const DistEnv& env, const DistOptions& options, const s
                                    << " (" << e.what() << ")");
   }
   m.heartbeat = std::thread([this] { impl_->beat(); });
-  std::fprintf(stderr, "data parallel: rank %d of %d (%s, %s, master %s:%d)\n", env.rank, env.world_size,
-               env.launcher.c_str(), backend.c_str(), env.master_addr.c_str(), env.master_port);
+  std::fprintf(stderr, "data parallel: rank %d of %d (%s, %s, master %s:%d, this rank at %s)\n", env.rank,
+               env.world_size, env.launcher.c_str(), backend.c_str(), env.master_addr.c_str(), env.master_port,
+               m.gloo_address.empty() ? "its GPU" : m.gloo_address.c_str());
 }
 
 Distributed::~Distributed() {

@@ -20,6 +20,7 @@
 #include "train/quant_diagnostics.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/cpus.h"
 #include "util/progress.h"
 
 namespace fs = std::filesystem;
@@ -339,12 +340,6 @@ std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& chec
 
 namespace {
 
-// Cores per process when several share a node (torchrun --nproc_per_node, srun tasks).
-int threads_for(const TrainConfig& c, const DistEnv& env) {
-  if (c.threads > 0 || !env.distributed()) return c.threads;
-  return std::max(1, default_threads() / std::max(1, env.local_world_size));
-}
-
 // Rank r validates images r, r + W, r + 2W...: every image once over the job.
 std::vector<Sample> share_of(const std::vector<Sample>& samples, const Distributed& dist) {
   std::vector<Sample> out;
@@ -376,7 +371,10 @@ std::vector<torch::Tensor> model_state(MobileURSONet& model) {
 TrainResult train(const TrainConfig& requested) {
   Distributed& dist = Distributed::instance({requested.dist_backend, requested.dist_timeout}, requested.device);
   const bool writer = dist.rank() == 0;  // rank 0 alone writes the run directory
-  set_threads(threads_for(requested, dist.env()));
+  // The ranks on one node (torchrun --nproc_per_node, srun tasks) share its CPUs, with
+  // the other jobs' processes the caller counted (sweep shards).
+  const int sharers = dist.env().local_world_size * std::max(1, requested.cpu_sharers);
+  const ThreadChoice threads = set_threads(requested.threads, sharers);
   TrainConfig c = requested;
   const std::string config_path = join_path(c.out, "config.json");
   const std::string split_path = join_path(c.out, "split.json");
@@ -464,6 +462,10 @@ TrainResult train(const TrainConfig& requested) {
       if (r.epoch == result.best_epoch) result.best = r.val;
     std::fprintf(stderr, "resuming '%s' after epoch %d of %d\n", c.out.c_str(), start_epoch, c.epochs);
   }
+
+  c.workers = choose_workers(c.workers, sharers);
+  if (writer)
+    std::fprintf(stderr, "threads: %s, loader workers %d\n", describe(threads).c_str(), c.workers);
 
   OrientationBins bins(c.model.ori_bins, c.ori_smooth);
   LoaderOptions train_opts = loader_options(c.model, c.batch, c.workers, c.seed);

@@ -40,8 +40,9 @@ struct TrainConfig {
   uint64_t split_seed = 0;                       // the split's own seed (0 = seed): repeats on one split
   bool augment = true;
   AugmentOptions augment_options;
-  int threads = 0;  // 0 = all cores
-  int workers = 2;  // loader threads
+  int threads = 0;  // 0 = from the process's CPUs (util/cpus.h)
+  int workers = -1;  // loader threads; -1 = from the process's CPUs, 0 = in the calling thread
+  int cpu_sharers = 1;  // processes dividing this node's CPUs besides the local ranks (sweep shards); not saved
   std::string device = "cpu";
   bool resume = false;
   bool force = false;

@@ -1,10 +1,8 @@
 #include "util/progress.h"
 
-#include <ATen/Parallel.h>
 #include <unistd.h>
 
 #include <cstdio>
-#include <thread>
 
 namespace sq {
 
@@ -52,12 +50,5 @@ void Progress::print(bool final_line, const std::string& extra) {
   }
   std::fflush(stderr);
 }
-
-int default_threads() {
-  unsigned n = std::thread::hardware_concurrency();
-  return n == 0 ? 1 : static_cast<int>(n);
-}
-
-void set_threads(int n) { at::set_num_threads(n > 0 ? n : default_threads()); }
 
 }  // namespace sq

@@ -27,9 +27,4 @@ class Progress {
   std::chrono::steady_clock::time_point start_, last_print_;
 };
 
-// The number of threads commands use unless --threads says otherwise.
-int default_threads();
-// Sets libtorch's intra-op threads (Debian's libtorch starts with one).
-void set_threads(int n);
-
 }  // namespace sq

@@ -16,6 +16,8 @@
 #include "support/doc_examples.h"
 #include "sweep_fixture.h"
 #include "train/checkpoint.h"
+#include "util/cpu_share.h"
+#include "util/cpus.h"
 #include "util/fs.h"
 
 using namespace sq::test;
@@ -133,6 +135,28 @@ TEST(Sweep, TwoConcurrentShardsGiveTheRowsOfOneRun) {
     ASSERT_TRUE(a.count(key)) << key;
     EXPECT_DOUBLE_EQ(a.at(key).esa_score, row.esa_score) << key;  // same runs, same numbers
   }
+}
+
+// Shards started together on one node (no cpuset each) divide its CPUs: a neighbour
+// registered in the sweep's directory (this test process, alive, on the same CPUs)
+// halves the threads the shard takes by default; its own registration goes when it ends.
+TEST(Sweep, ShardsOnOneNodeTakeTheirShareOfTheCpus) {
+  const std::string out = fresh_dir("sq_sweep_share");
+  sq::CpuShare neighbour(out + "/.cpu-share");
+  std::string args = tiny_sweep_args(out, "0,3");
+  args.replace(args.find(" --threads 1"), 12, "");
+  auto r = run_shell("env -u OMP_NUM_THREADS -u SLURM_CPUS_PER_TASK " + std::string(SPACEQUANT_CLI_PATH) + " " + args +
+                     " --shard 1/2");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  const std::string share = std::to_string(std::max(1, sq::affinity_cpus() / 2)) + " (affinity: " +
+                            std::to_string(sq::affinity_cpus());
+  EXPECT_THAT(r.output, ::testing::HasSubstr("sensitivity: threads " + share));
+  EXPECT_THAT(r.output, ::testing::HasSubstr("shared by 2 processes)"));
+  EXPECT_THAT(r.output, ::testing::HasSubstr("threads: " + share));  // the run's training took it too
+  EXPECT_EQ(count_lines(out + "/results.jsonl"), 1);  // shard 1 of 2: layer 3, no baseline
+  int registered = 0;
+  for (const auto& e : std::filesystem::directory_iterator(out + "/.cpu-share")) registered += e.path().extension() == ".json";
+  EXPECT_EQ(registered, 1);  // the neighbour's; the shard's own left with it
 }
 
 TEST(Sweep, BadArgumentsNameTheValue) {

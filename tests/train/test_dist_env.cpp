@@ -77,4 +77,14 @@ TEST(DistEnv, BadValuesNameTheVariable) {
   EXPECT_THAT(error_of([] { sq::first_slurm_host("node[01-"); }), ::testing::HasSubstr("node[01-"));
 }
 
+// Gloo binds to the address the routing table picks towards the master.
+TEST(DistEnv, TheLocalAddressTowardsTheMasterIsTheRoutesSource) {
+  EXPECT_EQ(sq::local_address_towards("127.0.0.1", 29500), "127.0.0.1");
+  EXPECT_EQ(sq::local_address_towards("127.0.0.5", 29500), "127.0.0.1");  // lo holds all of 127/8; the source is .1
+  EXPECT_EQ(sq::local_address_towards("localhost", 29500), "127.0.0.1");   // IPv4 first
+  using sq::test::error_of;
+  EXPECT_THAT(error_of([] { sq::local_address_towards("no-such-master.invalid", 29500); }),
+              ::testing::HasSubstr("the master address 'no-such-master.invalid' does not resolve"));
+}
+
 }  // namespace
