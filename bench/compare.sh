@@ -30,19 +30,11 @@
 # links (LD_PRELOAD of its tcmalloc), so the comparison is like with like; set
 # PYTORCH_PRELOAD= (empty) to run them on glibc malloc instead.
 set -euo pipefail
-caller="$PWD"
-abs() { case "$1" in /*) printf '%s' "$1" ;; *) printf '%s/%s' "$caller" "$1" ;; esac; }
-SQ="${SPACEQUANT:+$(abs "$SPACEQUANT")}"
-OUT="${OUT:+$(abs "$OUT")}"
-cd "$(dirname "$0")/.."
-SQ="${SQ:-build/spacequant}"
-OUT="${OUT:-bench/compare-out.jsonl}"
-PY=/usr/bin/python3
+usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; }
+# shellcheck source=bench/common.sh
+source "$(dirname "$0")/common.sh" compare.sh bench/compare-out.jsonl
 batch=8 size=240x240 threads=2 steps=10 warmup=2 bins=16
 
-die() { echo "compare.sh: $*" >&2; exit 2; }
-usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; }
-need_val() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --batch) need_val "$@"; batch="$2"; shift 2 ;;

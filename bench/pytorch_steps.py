@@ -4,7 +4,7 @@
 Run with the system Python (Debian's python3-torch 1.13, python3-torchvision):
 
   /usr/bin/python3 bench/pytorch_steps.py --what train-step --bits float \
-      --batch 8 --image-size 240x240 --threads 2 --warmup 2 --steps 10 --ori-bins 16
+      --batch 8 --image-size 240x240 --threads 2 --warmup 2 --steps 10 --ori-bins 16 [--width-mult 1.0]
 
 prints ONE JSON line with the keys of the C++ benchmark:
 {"what", "bits", "engine": "pytorch", "batch", "image_size", "threads", "steps",
@@ -55,7 +55,7 @@ heads stay Float32). Exactly what is quantized:
   config, so it is compared against spacequant's --bits paper/int8 only as
   "cost of QAT relative to its own float step".
 
-torch.set_num_threads(threads); peak_rss_mb = getrusage(RUSAGE_SELF).ru_maxrss / 1024.
+torch.set_num_threads(threads) (--threads 0: PyTorch's own default); peak_rss_mb = getrusage(RUSAGE_SELF).ru_maxrss / 1024.
 """
 
 import argparse
@@ -98,14 +98,14 @@ class Backbone(nn.Module):
         return self.dequant(self.features(self.quant(x)))
 
 
-def build_model(bits, ori_bins, fuse):
+def build_model(bits, ori_bins, fuse, width_mult=1.0):
     import torchvision
     if bits == "float":
-        features = torchvision.models.mobilenet_v2(weights=None).features
+        features = torchvision.models.mobilenet_v2(weights=None, width_mult=width_mult).features
         return URSONet(features, ori_bins)
     # bits == "qat"
     from torchvision.models.quantization import mobilenet_v2 as qmobilenet_v2
-    qnet = qmobilenet_v2(weights=None, quantize=False)
+    qnet = qmobilenet_v2(weights=None, quantize=False, width_mult=width_mult)
     if fuse:
         qnet.train()
         qnet.fuse_model(is_qat=True)  # fuses in features (and nothing in the classifier)
@@ -139,6 +139,8 @@ def main():
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--ori-bins", type=int, default=16)
+    p.add_argument("--width-mult", type=float, default=1.0,
+                   help="MobileNetV2 width multiplier (the heads keep 1280 inputs, as torchvision's)")
     a = p.parse_args()
     if a.steps < 1 or a.batch < 1 or a.warmup < 0 or a.ori_bins < 1:
         sys.exit("pytorch_steps.py: --steps, --batch, --ori-bins must be >= 1, --warmup >= 0")
@@ -149,7 +151,7 @@ def main():
     if a.threads > 0:
         torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    model = build_model(a.bits, a.ori_bins, a.qat_fuse)
+    model = build_model(a.bits, a.ori_bins, a.qat_fuse, a.width_mult)
     images = torch.rand(a.batch, 3, h, w)
 
     if a.what == "train-step":
