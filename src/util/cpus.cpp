@@ -5,6 +5,10 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
 
 #include "util/error.h"
 #include "util/shared_cpus.h"
@@ -32,6 +36,25 @@ int online_cpus() { return std::max(1L, sysconf(_SC_NPROCESSORS_ONLN)); }
 
 namespace {
 
+std::string read_small_file(const std::string& path) {
+  std::ifstream in(path);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+// CPUs of one cgroup directory's quota, 0 when it has none.
+double quota_in(const std::string& dir) {
+  std::istringstream v2(read_small_file(dir + "/cpu.max"));  // "max 100000" or "200000 100000"
+  std::string quota;
+  double period = 0;
+  if (v2 >> quota >> period && quota != "max" && period > 0) return std::stod(quota) / period;
+  const std::string q1 = read_small_file(dir + "/cpu.cfs_quota_us"), p1 = read_small_file(dir + "/cpu.cfs_period_us");
+  try {
+    if (!q1.empty() && !p1.empty() && std::stod(q1) > 0 && std::stod(p1) > 0) return std::stod(q1) / std::stod(p1);
+  } catch (const std::exception&) {
+  }
+  return 0;
+}
+
 // OMP_NUM_THREADS is a list for nested levels ("4,2"): the first is the outer team.
 int omp_num_threads(const EnvLookup& lookup) {
   const char* v = lookup("OMP_NUM_THREADS");
@@ -48,6 +71,37 @@ int omp_num_threads(const EnvLookup& lookup) {
 
 }  // namespace
 
+double cgroup_cpu_quota(const std::string& self_cgroup, const std::string& cgroup_root) {
+  double least = 0;
+  std::istringstream lines(self_cgroup);
+  for (std::string line; std::getline(lines, line);) {
+    // "0::/path" (v2) or "4:cpu,cpuacct:/path" (v1)
+    const size_t a = line.find(':'), b = line.find(':', a + 1);
+    if (a == std::string::npos || b == std::string::npos) continue;
+    const std::string controllers = line.substr(a + 1, b - a - 1);
+    std::string path = line.substr(b + 1);
+    std::vector<std::string> bases;
+    if (controllers.empty()) {
+      bases = {cgroup_root, cgroup_root + "/unified"};  // v2, or v2 beside v1 (hybrid)
+    } else {
+      std::istringstream names(controllers);
+      bool cpu = false;
+      for (std::string n; std::getline(names, n, ',');) cpu = cpu || n == "cpu";
+      if (!cpu) continue;
+      bases = {cgroup_root + "/" + controllers, cgroup_root + "/cpu"};
+    }
+    for (const auto& base : bases)
+      for (std::string p = path;; p = p.substr(0, p.rfind('/'))) {  // the cgroup, then each parent
+        const double q = quota_in(base + (p == "/" ? "" : p));
+        if (q > 0 && (least == 0 || q < least)) least = q;
+        if (p.empty() || p == "/" || p.rfind('/') == std::string::npos) break;
+      }
+  }
+  return least;
+}
+
+double cgroup_cpu_quota() { return cgroup_cpu_quota(read_small_file("/proc/self/cgroup")); }
+
 ThreadChoice choose_threads(int requested, int sharers, const EnvLookup& lookup) {
   SQ_CHECK(requested >= 0, "--threads " << requested << " must be >= 0 (0 = from the process's CPUs)");
   ThreadChoice c;
@@ -62,11 +116,19 @@ ThreadChoice choose_threads(int requested, int sharers, const EnvLookup& lookup)
                 (n < slurm ? ", capped at the " + std::to_string(mask) + " CPUs of the affinity mask" : "")};
   }
   sharers = std::max(1, sharers);
+  const std::string shared = ", shared by " + std::to_string(sharers) + " process" + (sharers == 1 ? "" : "es");
+  const double quota = cgroup_cpu_quota();
+  if (quota > 0 && std::ceil(quota) < mask) {
+    const int cpus = static_cast<int>(std::ceil(quota));
+    char q[32];
+    std::snprintf(q, sizeof q, "%.2f", quota);
+    return {std::max(1, cpus / sharers), "cgroup quota",
+            std::string("a cgroup CPU quota of ") + q + " CPUs (" + std::to_string(mask) + " in the affinity mask)" + shared};
+  }
   c.threads = std::max(1, mask / sharers);
   c.from = "affinity";
   c.detail = std::to_string(mask) + " CPU" + (mask == 1 ? "" : "s") + " in the affinity mask (of " +
-             std::to_string(online_cpus()) + " online), shared by " + std::to_string(sharers) + " process" +
-             (sharers == 1 ? "" : "es");
+             std::to_string(online_cpus()) + " online)" + shared;
   return c;
 }
 

@@ -5,8 +5,9 @@
 //   3. SLURM_CPUS_PER_TASK: what srun / sbatch --cpus-per-task granted (at most the CPUs
 //      of the affinity mask);
 //   4. the CPUs of the process's affinity mask (sched_getaffinity: taskset, cgroup
-//      cpusets, SLURM's task binding, container limits), divided among the processes
-//      that share them (local data-parallel ranks, sweep shards on one node).
+//      cpusets, SLURM's task binding, `docker --cpuset-cpus`), or fewer where a cgroup
+//      CPU quota allows fewer (`docker --cpus 2`: cpu.max, cpu.cfs_quota_us), divided
+//      among the processes that share them (local data-parallel ranks, sweep shards).
 // std::thread::hardware_concurrency() counts the machine's CPUs, not the process's: under
 // `taskset -c 0` or a 4-CPU container on a 64-core host it says 64. No torch here.
 #pragma once
@@ -20,7 +21,8 @@ namespace sq {
 
 struct ThreadChoice {
   int threads = 1;
-  std::string from;    // which rule chose: "--threads", "OMP_NUM_THREADS", "SLURM_CPUS_PER_TASK", "affinity"
+  std::string from;    // which rule chose: "--threads", "OMP_NUM_THREADS", "SLURM_CPUS_PER_TASK", "affinity",
+                       // "cgroup quota"
   std::string detail;  // why, in words ("2 CPUs in the affinity mask, shared by 1 process")
 };
 
@@ -28,6 +30,12 @@ struct ThreadChoice {
 std::vector<int> affinity_cpu_list();
 int affinity_cpus();
 int online_cpus();
+
+// The CPUs a cgroup CPU quota grants (quota / period; cgroup v2 `cpu.max`, v1
+// `cpu.cfs_quota_us` and `cpu.cfs_period_us`), the smallest along the process's cgroup
+// path from `cgroup_root`; 0 when there is none. `self_cgroup` is /proc/self/cgroup's text.
+double cgroup_cpu_quota(const std::string& self_cgroup, const std::string& cgroup_root = "/sys/fs/cgroup");
+double cgroup_cpu_quota();  // this process's
 
 // `requested` > 0 wins; `sharers` processes divide the affinity rule's CPUs. Errors name
 // a malformed variable and what is allowed.

@@ -76,7 +76,8 @@ void govern_threads(const ThreadChoice& base) {
   const char* off = std::getenv("SPACEQUANT_OMP_DEFAULTS");
   g = Governor{};
   g.base = g.current = base.threads;
-  g.active = base.threads > 1 && (base.from == "affinity" || base.from == "SLURM_CPUS_PER_TASK") &&
+  g.active = base.threads > 1 &&
+             (base.from == "affinity" || base.from == "cgroup quota" || base.from == "SLURM_CPUS_PER_TASK") &&
              !(off && std::strcmp(off, "0") == 0);
   if (g.active) g.cpus = affinity_cpu_list();
 }

@@ -148,8 +148,8 @@ TEST(Sweep, ShardsOnOneNodeTakeTheirShareOfTheCpus) {
   auto r = run_shell("env -u OMP_NUM_THREADS -u SLURM_CPUS_PER_TASK " + std::string(SPACEQUANT_CLI_PATH) + " " + args +
                      " --shard 1/2");
   ASSERT_EQ(r.rc, 0) << r.output;
-  const std::string share = std::to_string(std::max(1, sq::affinity_cpus() / 2)) + " (affinity: " +
-                            std::to_string(sq::affinity_cpus());
+  const sq::ThreadChoice alone = sq::choose_threads(0, 1, [](const char*) -> const char* { return nullptr; });
+  const std::string share = std::to_string(std::max(1, alone.threads / 2)) + " (" + alone.from + ": ";
   EXPECT_THAT(r.output, ::testing::HasSubstr("sensitivity: threads " + share));
   EXPECT_THAT(r.output, ::testing::HasSubstr("shared by 2 processes)"));
   EXPECT_THAT(r.output, ::testing::HasSubstr("threads: " + share));  // the run's training took it too

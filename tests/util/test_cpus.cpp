@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -52,8 +53,13 @@ TEST(Cpus, TheAffinityMaskIsWhatSchedGetaffinitySays) {
   EXPECT_EQ(sq::affinity_cpus(), CPU_COUNT(&set));
   EXPECT_LE(sq::affinity_cpus(), sq::online_cpus());
   const auto c = sq::choose_threads(0, 1, env({}));
-  EXPECT_EQ(c.threads, CPU_COUNT(&set));
-  EXPECT_EQ(c.from, "affinity");
+  if (c.from == "cgroup quota") {  // a container with --cpus below its mask: the quota's CPUs
+    EXPECT_EQ(c.threads, static_cast<int>(std::ceil(sq::cgroup_cpu_quota())));
+    EXPECT_LT(c.threads, CPU_COUNT(&set));
+  } else {
+    EXPECT_EQ(c.threads, CPU_COUNT(&set));
+    EXPECT_EQ(c.from, "affinity");
+  }
 }
 
 TEST(Cpus, PrecedenceFlagThenOmpNumThreadsThenSlurmThenAffinity) {
@@ -77,7 +83,9 @@ TEST(Cpus, PrecedenceFlagThenOmpNumThreadsThenSlurmThenAffinity) {
 
 TEST(Cpus, SharersDivideTheAffinityRuleNeverBelowOne) {
   const int mask = sq::affinity_cpus();
-  EXPECT_EQ(sq::choose_threads(0, 2, env({})).threads, std::max(1, mask / 2));
+  const int cpus = sq::choose_threads(0, 1, env({})).threads;  // the mask, or a smaller cgroup quota
+  EXPECT_LE(cpus, mask);
+  EXPECT_EQ(sq::choose_threads(0, 2, env({})).threads, std::max(1, cpus / 2));
   EXPECT_EQ(sq::choose_threads(0, 1000, env({})).threads, 1);
   EXPECT_THAT(sq::choose_threads(0, 3, env({})).detail, ::testing::HasSubstr("shared by 3 processes"));
 }
@@ -105,8 +113,9 @@ TEST(Cpus, MalformedVariablesAreNamedErrors) {
 
 TEST(Cpus, InfoReportsTheChoiceUnderTasksetAndTheVariables) {
   const auto free = info("");
-  EXPECT_EQ(free["threads"], sq::affinity_cpus());
-  EXPECT_EQ(free["threads_from"], "affinity");
+  const auto expected = sq::choose_threads(0, 1, env({}));  // the mask, or a smaller cgroup quota
+  EXPECT_EQ(free["threads"], expected.threads);
+  EXPECT_EQ(free["threads_from"], expected.from);
   EXPECT_EQ(free["affinity_cpus"], sq::affinity_cpus());
   // One CPU of the mask: one thread, one loader worker, whatever the machine has.
   const auto pinned = info("", "taskset -c " + std::to_string(sq::affinity_cpu_list().front()));
@@ -274,4 +283,24 @@ TEST(SharedCpus, ABusyNeighbourLowersTheThreads) {
   EXPECT_LT(lowest, base.threads);
   EXPECT_GE(lowest, 1);
   sq::set_threads(1);
+}
+
+// `docker --cpus 1.5` and friends: a CPU quota in the process's cgroup or a parent.
+TEST(Cpus, CgroupQuotaV2AndV1AlongThePath) {
+  const std::string root = (fs::temp_directory_path() / ("sq_cgroup_" + std::to_string(::getpid()))).string();
+  fs::remove_all(root);
+  fs::create_directories(root + "/job/task");
+  sq::write_file_atomic(root + "/cpu.max", "max 100000\n");
+  sq::write_file_atomic(root + "/job/cpu.max", "150000 100000\n");  // 1.5 CPUs on the parent
+  sq::write_file_atomic(root + "/job/task/cpu.max", "max 100000\n");
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("0::/job/task\n", root), 1.5);
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("0::/\n", root), 0.0);  // no quota at the root
+  fs::create_directories(root + "/cpu,cpuacct/slurm");
+  sq::write_file_atomic(root + "/cpu,cpuacct/slurm/cpu.cfs_quota_us", "400000\n");
+  sq::write_file_atomic(root + "/cpu,cpuacct/slurm/cpu.cfs_period_us", "100000\n");
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("4:cpu,cpuacct:/slurm\n3:memory:/slurm\n", root), 4.0);
+  sq::write_file_atomic(root + "/cpu,cpuacct/slurm/cpu.cfs_quota_us", "-1\n");  // v1's "none"
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("4:cpu,cpuacct:/slurm\n", root), 0.0);
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("garbage\n", root), 0.0);
+  fs::remove_all(root);
 }
