@@ -48,11 +48,7 @@ void add_thread_options(cxxopts::Options& options, bool workers) {
                           cxxopts::value<std::string>()->default_value("auto"));
 }
 
-int read_threads(const cxxopts::ParseResult& r) {
-  const int n = r["threads"].as<int>();
-  SQ_CHECK(n >= 0, "--threads " << n << " must be >= 0 (0 = from the process's CPUs)");
-  return n;
-}
+int read_threads(const cxxopts::ParseResult& r) { return r["threads"].as<int>(); }  // choose_threads checks it
 
 int read_workers(const cxxopts::ParseResult& r) {
   const std::string v = r["workers"].as<std::string>();

@@ -11,10 +11,10 @@
 #include <thread>
 
 #include "data/dataset.h"
+#include "util/cpus.h"
 #include "util/error.h"
 #include "util/random.h"
 #include "util/fs.h"
-#include "util/cpus.h"
 #include "util/progress.h"
 
 namespace sq {

@@ -18,9 +18,9 @@
 #include "train/distributed.h"
 #include "train/loss.h"
 #include "train/quant_diagnostics.h"
+#include "util/cpus.h"
 #include "util/error.h"
 #include "util/fs.h"
-#include "util/cpus.h"
 #include "util/progress.h"
 
 namespace fs = std::filesystem;

@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <cerrno>
 #include <filesystem>
-#include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
@@ -29,8 +28,7 @@ std::string host_name() {
 // Field 22 of /proc/<pid>/stat: when the process started, in clock ticks since boot.
 // With the pid it names one process: a recycled pid has a later start.
 long long start_time(long pid) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
-  std::string stat((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string stat = read_text_file_or_empty("/proc/" + std::to_string(pid) + "/stat");
   const size_t close = stat.rfind(')');  // the command name may hold spaces
   if (close == std::string::npos) return -1;
   std::istringstream rest(stat.substr(close + 2));

@@ -7,10 +7,10 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <sstream>
 
 #include "util/error.h"
+#include "util/fs.h"
 #include "util/shared_cpus.h"
 
 namespace sq {
@@ -36,19 +36,16 @@ int online_cpus() { return std::max(1L, sysconf(_SC_NPROCESSORS_ONLN)); }
 
 namespace {
 
-std::string read_small_file(const std::string& path) {
-  std::ifstream in(path);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
-// CPUs of one cgroup directory's quota, 0 when it has none.
+// CPUs of one cgroup directory's quota, 0 when it has none (or one that does not parse:
+// the kernel's files, not the user's input, so no error).
 double quota_in(const std::string& dir) {
-  std::istringstream v2(read_small_file(dir + "/cpu.max"));  // "max 100000" or "200000 100000"
-  std::string quota;
-  double period = 0;
-  if (v2 >> quota >> period && quota != "max" && period > 0) return std::stod(quota) / period;
-  const std::string q1 = read_small_file(dir + "/cpu.cfs_quota_us"), p1 = read_small_file(dir + "/cpu.cfs_period_us");
   try {
+    std::istringstream v2(read_text_file_or_empty(dir + "/cpu.max"));  // "max 100000" or "200000 100000"
+    std::string quota;
+    double period = 0;
+    if (v2 >> quota >> period && quota != "max" && period > 0) return std::max(0.0, std::stod(quota) / period);
+    const std::string q1 = read_text_file_or_empty(dir + "/cpu.cfs_quota_us");
+    const std::string p1 = read_text_file_or_empty(dir + "/cpu.cfs_period_us");
     if (!q1.empty() && !p1.empty() && std::stod(q1) > 0 && std::stod(p1) > 0) return std::stod(q1) / std::stod(p1);
   } catch (const std::exception&) {
   }
@@ -100,7 +97,7 @@ double cgroup_cpu_quota(const std::string& self_cgroup, const std::string& cgrou
   return least;
 }
 
-double cgroup_cpu_quota() { return cgroup_cpu_quota(read_small_file("/proc/self/cgroup")); }
+double cgroup_cpu_quota() { return cgroup_cpu_quota(read_text_file_or_empty("/proc/self/cgroup")); }
 
 ThreadChoice choose_threads(int requested, int sharers, const EnvLookup& lookup) {
   SQ_CHECK(requested >= 0, "--threads " << requested << " must be >= 0 (0 = from the process's CPUs)");

@@ -21,6 +21,14 @@ std::string read_text_file(const std::string& path) {
   return ss.str();
 }
 
+std::string read_text_file_or_empty(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in.good()) return "";
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
 nlohmann::json read_json_file(const std::string& path) {
   const std::string text = read_text_file(path);
   try {

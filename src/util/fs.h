@@ -9,6 +9,8 @@ namespace sq {
 
 // Reads a whole file; throws sq::Error naming the path when it cannot.
 std::string read_text_file(const std::string& path);
+// The same, "" when the file cannot be read (/proc and /sys entries a kernel may lack).
+std::string read_text_file_or_empty(const std::string& path);
 
 // Parses a JSON file; errors name the file and the parser's position.
 nlohmann::json read_json_file(const std::string& path);

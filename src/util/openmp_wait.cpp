@@ -50,6 +50,8 @@ void apply_openmp_wait_defaults(char** argv, char** envp) {
   // exec failed (no /proc): this process goes on with libgomp's defaults.
 }
 
+bool omp_defaults_off() { return env(kSwitch) == "0"; }
+
 OpenMpWait openmp_wait() {
   OpenMpWait w{env("OMP_WAIT_POLICY"), env("GOMP_SPINCOUNT"), ""};
   if (!env(kMarker).empty() && w.spin_count == kSpinCountDefault && w.wait_policy.empty())
@@ -57,7 +59,7 @@ OpenMpWait openmp_wait() {
   else if (!w.wait_policy.empty() || !w.spin_count.empty())
     w.set_by = "user";
   else
-    w.set_by = env(kSwitch) == "0" ? "libgomp defaults (SPACEQUANT_OMP_DEFAULTS=0)" : "libgomp defaults";
+    w.set_by = omp_defaults_off() ? "libgomp defaults (SPACEQUANT_OMP_DEFAULTS=0)" : "libgomp defaults";
   return w;
 }
 

@@ -29,6 +29,9 @@ inline constexpr char kSpinCountDefault[] = "10000";  // GOMP_SPINCOUNT
 // environment the process started with; safe to call before libc is initialized.
 void apply_openmp_wait_defaults(char** argv, char** envp);
 
+// SPACEQUANT_OMP_DEFAULTS=0: no spin setting and no threads that follow the load.
+bool omp_defaults_off();
+
 struct OpenMpWait {
   std::string wait_policy;  // OMP_WAIT_POLICY, "" when unset
   std::string spin_count;   // GOMP_SPINCOUNT, "" when unset

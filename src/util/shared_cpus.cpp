@@ -5,14 +5,15 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
-#include <fstream>
 #include <set>
 #include <sstream>
+
+#include "util/fs.h"
+#include "util/openmp_wait.h"
 
 namespace sq {
 
@@ -42,11 +43,6 @@ double own_cpu_seconds() {
   return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
-std::string read_proc_stat() {
-  std::ifstream in("/proc/stat");
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
 }  // namespace
 
 long long busy_ticks(const std::string& proc_stat, const std::vector<int>& cpus) {
@@ -73,12 +69,11 @@ int threads_beside(double others, int cpus, int base) {
 
 void govern_threads(const ThreadChoice& base) {
   Governor& g = governor();
-  const char* off = std::getenv("SPACEQUANT_OMP_DEFAULTS");
   g = Governor{};
   g.base = g.current = base.threads;
   g.active = base.threads > 1 &&
              (base.from == "affinity" || base.from == "cgroup quota" || base.from == "SLURM_CPUS_PER_TASK") &&
-             !(off && std::strcmp(off, "0") == 0);
+             !omp_defaults_off();
   if (g.active) g.cpus = affinity_cpu_list();
 }
 
@@ -87,7 +82,7 @@ void adapt_threads() {
   if (!g.active) return;
   const auto now = Clock::now();
   if (g.last_busy >= 0 && std::chrono::duration<double>(now - g.last).count() < kInterval) return;
-  const long long busy = busy_ticks(read_proc_stat(), g.cpus);
+  const long long busy = busy_ticks(read_text_file_or_empty("/proc/stat"), g.cpus);
   const double own = own_cpu_seconds();
   if (g.last_busy >= 0) {
     const double dt = std::chrono::duration<double>(now - g.last).count();

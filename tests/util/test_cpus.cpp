@@ -134,6 +134,12 @@ TEST(Cpus, InfoReportsTheChoiceUnderTasksetAndTheVariables) {
   const auto bad = sq::test::run_shell("env OMP_NUM_THREADS=lots " + std::string(SPACEQUANT_CLI_PATH) + " info");
   EXPECT_NE(bad.rc, 0);
   EXPECT_THAT(bad.output, ::testing::HasSubstr("OMP_NUM_THREADS='lots'"));
+  const auto workers = sq::test::run_cli("info --workers lots");
+  EXPECT_NE(workers.rc, 0);
+  EXPECT_THAT(workers.output, ::testing::HasSubstr("--workers 'lots': allowed: auto or an integer 0..1024"));
+  const auto threads = sq::test::run_cli("info --threads -2");
+  EXPECT_NE(threads.rc, 0);
+  EXPECT_THAT(threads.output, ::testing::HasSubstr("--threads -2 must be >= 0"));
 }
 
 TEST(OpenMpWait, TheCliSetsItsSpinCountUnlessTheUserSetOneOrTurnedItOff) {
@@ -212,24 +218,21 @@ TEST(CpuShare, LiveNeighboursOnOverlappingCpusCountAndStaleOnesAreRemoved) {
   files = 0;
   for (const auto& e : fs::directory_iterator(dir)) files += e.path().extension() == ".json";
   EXPECT_EQ(files, 1);  // the stale one was removed
-  // A live registration on other CPUs does not share this process's; on the same, it does.
+  // A live registration (this process's pid and start time under another name) on
+  // other CPUs does not share this process's; on the same, it does; one whose start time
+  // is not its pid's (a recycled pid) is stale.
   const auto cpus = sq::affinity_cpu_list();
-  {
-    nlohmann::json other = sq::read_json_file(mine.file());
-    other["pid"] = static_cast<long>(::getppid());  // alive; its start time below makes it match
-    std::ifstream in("/proc/" + std::to_string(::getppid()) + "/stat");
-    std::string stat((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    std::istringstream rest(stat.substr(stat.rfind(')') + 2));
-    std::string field;
-    for (int i = 3; i <= 22; ++i) rest >> field;
-    other["start_time"] = std::stoll(field);
-    other["cpus"] = std::vector<int>{cpus.back() + 1000};
-    sq::write_json_atomic(dir + "/elsewhere.json", other);
-    EXPECT_EQ(mine.sharers(), 1);
-    other["cpus"] = std::vector<int>{cpus.back()};
-    sq::write_json_atomic(dir + "/elsewhere.json", other);
-    EXPECT_EQ(mine.sharers(), 2);
-  }
+  nlohmann::json other = sq::read_json_file(mine.file());
+  other["cpus"] = std::vector<int>{cpus.back() + 1000};
+  sq::write_json_atomic(dir + "/elsewhere.json", other);
+  EXPECT_EQ(mine.sharers(), 1);
+  other["cpus"] = std::vector<int>{cpus.back()};
+  sq::write_json_atomic(dir + "/elsewhere.json", other);
+  EXPECT_EQ(mine.sharers(), 2);
+  other["start_time"] = other["start_time"].get<long long>() - 1;
+  sq::write_json_atomic(dir + "/elsewhere.json", other);
+  EXPECT_EQ(mine.sharers(), 1);
+  EXPECT_FALSE(fs::exists(dir + "/elsewhere.json"));
 }
 
 TEST(SharedCpus, BusyTicksOfTheListedCpus) {
@@ -302,5 +305,7 @@ TEST(Cpus, CgroupQuotaV2AndV1AlongThePath) {
   sq::write_file_atomic(root + "/cpu,cpuacct/slurm/cpu.cfs_quota_us", "-1\n");  // v1's "none"
   EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("4:cpu,cpuacct:/slurm\n", root), 0.0);
   EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("garbage\n", root), 0.0);
+  sq::write_file_atomic(root + "/job/cpu.max", "lots 100000\n");  // unparsable: no quota, no exception
+  EXPECT_DOUBLE_EQ(sq::cgroup_cpu_quota("0::/job/task\n", root), 0.0);
   fs::remove_all(root);
 }
