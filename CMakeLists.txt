@@ -63,16 +63,22 @@ endif()
 
 # One library holds all the work; the CLI and the tests only link it.
 file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp ${PROJECT_SOURCE_DIR}/src/*/*/*.cpp)
-# The HLS library, g++ shim and C-simulation driver that export --format hls writes
-# out travel inside the binary (cmake/embed_files.cmake).
-file(GLOB_RECURSE HLS_LIBRARY_FILES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/export/hls/lib/*)
+# The static files the FPGA generators write out travel inside the binary
+# (cmake/embed_files.cmake): the HLS library, g++ shim and C-simulation driver; the
+# Verilog module library and the Verilator test bench.
+function(embed_files ROOT FUNCTION HEADER OUT)
+  file(GLOB_RECURSE files CONFIGURE_DEPENDS ${ROOT}/*)
+  add_custom_command(OUTPUT ${OUT}
+                     COMMAND ${CMAKE_COMMAND} -DROOT=${ROOT} -DOUT=${OUT} -DFUNCTION=${FUNCTION} -DHEADER=${HEADER}
+                             -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                     DEPENDS ${files} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                     COMMENT "Embedding ${ROOT}")
+  set_source_files_properties(${OUT} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+endfunction()
 set(HLS_LIBRARY_CPP ${PROJECT_BINARY_DIR}/generated/hls_library_files.cpp)
-add_custom_command(OUTPUT ${HLS_LIBRARY_CPP}
-                   COMMAND ${CMAKE_COMMAND} -DROOT=${PROJECT_SOURCE_DIR}/src/export/hls/lib -DOUT=${HLS_LIBRARY_CPP}
-                           -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
-                   DEPENDS ${HLS_LIBRARY_FILES} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
-                   COMMENT "Embedding the HLS library")
-set_source_files_properties(${HLS_LIBRARY_CPP} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+set(RTL_LIBRARY_CPP ${PROJECT_BINARY_DIR}/generated/rtl_library_files.cpp)
+embed_files(${PROJECT_SOURCE_DIR}/src/export/hls/lib hls_library_files export/hls/codegen.h ${HLS_LIBRARY_CPP})
+embed_files(${PROJECT_SOURCE_DIR}/src/export/rtl/files rtl_library_files export/rtl/codegen.h ${RTL_LIBRARY_CPP})
 # Kernels whose vectorization depends on floating-point flags (target_clones gives them
 # an AVX2 version; a per-function optimize attribute would stop inlining instead):
 # the fake quantizers' selects vectorize only without trapping math, and the
@@ -82,7 +88,7 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/fake_quant.cpp PROPE
                             COMPILE_OPTIONS -fno-trapping-math SKIP_PRECOMPILE_HEADERS ON)
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/requantizer.cpp PROPERTIES
                             COMPILE_OPTIONS -ffp-contract=off SKIP_PRECOMPILE_HEADERS ON)
-add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP})
+add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP} ${RTL_LIBRARY_CPP})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(spacequant PUBLIC ${ALLOCATOR_LIBS} ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
                       nlohmann_json::nlohmann_json Threads::Threads onnx_proto ${CMAKE_DL_LIBS})

@@ -4,8 +4,9 @@
 # (Float32 training, Int8 QAT, the layer sensitivity sweep by three methods (qat, ptq,
 # hessian), bit allocation against the paper map, mixed-precision QAT of both maps with
 # two seeds each, evaluation (the exact quantized forward, the integer engine, quantizer
-# health), export to QONNX, the integer graph and HLS C++ folded for 250 FPS, C simulation
-# of that C++ on every validation image) into report.md; then a Kelvins submission of
+# health), export to QONNX, the integer graph, HLS C++ and Verilog folded for 250 FPS, C
+# simulation of that C++ on every validation image, cycle-level simulation of the Verilog
+# (Verilator) on 8 of them) into report.md; then a Kelvins submission of
 # the mixed-precision model through the integer engine, scored; last, single-event-upset
 # campaigns on the allocated design (per-layer vulnerability, ECC and TMR of its most
 # vulnerable units). About 27 minutes on 2 cores (after the build).
@@ -26,7 +27,7 @@ start=$(date +%s)
 echo "== 1/4 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
 "$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
   --distance 4,12 --orientation-spread 60 --seed 7 --force
-echo "== 2/4 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim"
+echo "== 2/4 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim, rtlsim"
 "$SQ" study --data "$OUT/data" --out "$OUT/study" --scale "$SCALE" --ori-bins 8 --threads "$THREADS" --force
 echo "== 3/4 Kelvins submission of the allocated mixed-precision model (integer engine) for the test split"
 "$SQ" predict --data "$OUT/data" --checkpoint "$OUT/study/allocated/best.pt" --engine int --split test \
@@ -44,7 +45,8 @@ echo "  $OUT/study/{float,int8,paper,allocated}/   training runs (metrics.csv, b
 echo "  $OUT/study/sensitivity/     the layer sweep (qat, ptq, hessian): results.csv, report.md, PNG figures per method"
 echo "  $OUT/study/allocated.json   the allocated bit-width config (allocated_bit_width.json: FPGA-SpacePose form)"
 echo "  $OUT/study/eval.json        validation metrics of every model and engine"
-echo "  $OUT/study/export/          model.onnx (QONNX), int/ (integer graph), hls/ (HLS C++, folding.json, folding.md)"
+echo "  $OUT/study/export/          model.onnx (QONNX), int/ (integer graph), hls/ (HLS C++, folding.json, folding.md), rtl/ (Verilog)"
 echo "  $OUT/study/csim.json        C simulation of the HLS C++ vs the integer engine: bit_exact, poses, clocks"
+echo "  $OUT/study/rtlsim.json      Verilator simulation of the Verilog: bit_exact, measured vs estimated FPS, FIFO occupancy"
 echo "  $OUT/submission.csv         Kelvins submission for the test split ($OUT/test_score.json)"
 echo "  $OUT/seu/                   upset campaigns: report.md, vulnerability_allocated.png, seu.json, trials.csv"

@@ -4,8 +4,8 @@
 
 #include "cli_common.h"
 #include "commands.h"
-#include "export/hls/cost_model.h"
-#include "export/hls/layer_cost.h"
+#include "export/dataflow/cost_model.h"
+#include "export/dataflow/layer_cost.h"
 #include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
 #include "util/fs.h"

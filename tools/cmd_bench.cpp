@@ -13,7 +13,7 @@ int bench(int argc, char** argv) {
   cxxopts::Options o("spacequant bench", "spacequant bench train-step|infer|loader|allreduce|seu [options]: prints one JSON line\n"
                     "(allreduce: one step's gradient all-reduce, under torchrun or srun; rank 0 prints).");
   o.add_options()
-    ("what", "train-step, infer, loader, allreduce or seu", cxxopts::value<std::string>())
+    ("what", "train-step, infer, loader, allreduce, seu or rtlsim", cxxopts::value<std::string>())
     ("bits", "bit-width config", cxxopts::value<std::string>()->default_value("float"))
     ("engine", "infer: torch (what eval runs: Float32 or the exact quantized evaluation), int (the export's integer graph), fake-quant (training's forward, quantized --bits)", cxxopts::value<std::string>()->default_value("torch"))
     ("int-path", "infer --engine int: fast (libtorch convolutions over codes) or reference (plain loops)",

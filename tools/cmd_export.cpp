@@ -11,12 +11,12 @@ int export_model(int argc, char** argv) {
   o.add_options()
     ("checkpoint", "quantized checkpoint (.pt)", cxxopts::value<std::string>())
     ("out", "output directory (appears whole or not at all)", cxxopts::value<std::string>())
-    ("format", "comma-separated: qonnx, int, hls, finn", cxxopts::value<std::string>()->default_value("qonnx,int"))
-    ("target-fps", "hls: frame rate the folding must reach", cxxopts::value<double>()->default_value("250"))
-    ("clock-mhz", "hls: clock of the accelerator", cxxopts::value<double>()->default_value("187.5"))
-    ("board", "hls: resources are reported against this board (zcu104, ultra96)",
+    ("format", "comma-separated: qonnx, int, hls, rtl, finn", cxxopts::value<std::string>()->default_value("qonnx,int"))
+    ("target-fps", "hls, rtl, finn: frame rate the folding must reach", cxxopts::value<double>()->default_value("250"))
+    ("clock-mhz", "hls, rtl, finn: clock of the accelerator", cxxopts::value<double>()->default_value("187.5"))
+    ("board", "hls, rtl, finn: resources are reported against this board (zcu104, ultra96)",
      cxxopts::value<std::string>()->default_value("zcu104"))
-    ("max-utilization", "hls: the folding keeps LUT, BRAM18, URAM and DSP under this fraction of the board",
+    ("max-utilization", "hls, rtl, finn: the folding keeps LUT, BRAM18, URAM and DSP under this fraction of the board",
      cxxopts::value<double>()->default_value("0.85"))
     ("backbone-only", "QONNX without the float heads")
     ("batch", "QONNX: the static batch dimension of its input and outputs", cxxopts::value<int64_t>()->default_value("1"))

@@ -29,6 +29,7 @@ int study(int argc, char** argv) {
     ("sweep-epochs", "epochs of each sensitivity run", cxxopts::value<int>())
     ("sweep-layers", "layers of the qat sweep (\"0-51\", \"0,6,12\", \"roles\")", cxxopts::value<std::string>())
     ("ptq-images", "ptq sweep: batch-norm re-estimation images", cxxopts::value<int>())
+    ("rtlsim-images", "rtlsim stage: validation frames through the Verilog design (0: skip the stage)", cxxopts::value<int>())
     ("hessian-samples", "hessian sweep: Hutchinson samples", cxxopts::value<int>())
     ("allocation-method", "whose sensitivities the allocation uses: qat, ptq or hessian", cxxopts::value<std::string>())
     ("target-fps", "frame rate of the folding", cxxopts::value<double>())
@@ -60,6 +61,7 @@ int study(int argc, char** argv) {
   if (r.count("sweep-epochs")) c.sweep_epochs = r["sweep-epochs"].as<int>();
   if (r.count("sweep-layers")) c.sweep_layers = r["sweep-layers"].as<std::string>();
   if (r.count("ptq-images")) c.ptq_images = r["ptq-images"].as<int>();
+  if (r.count("rtlsim-images")) c.rtlsim_images = r["rtlsim-images"].as<int>();
   if (r.count("hessian-samples")) c.hessian_samples = r["hessian-samples"].as<int>();
   if (r.count("allocation-method")) {
     c.allocation_method = r["allocation-method"].as<std::string>();

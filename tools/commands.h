@@ -19,6 +19,8 @@ int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
 int export_model(int argc, char** argv);
 int csim(int argc, char** argv);
+int rtlsim(int argc, char** argv);
+int synth_rtl(int argc, char** argv);
 int seu(int argc, char** argv);
 int study(int argc, char** argv);
 

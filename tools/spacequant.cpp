@@ -34,6 +34,8 @@ const Command kCommands[] = {
     {"allocate", sq::cli::allocate, "bit-width config from a sensitivity sweep"},
     {"export", sq::cli::export_model, "export a quantized checkpoint: QONNX, integer graph, HLS C++"},
     {"csim", sq::cli::csim, "C-simulate the exported HLS C++ against the integer engine, bit for bit"},
+    {"rtlsim", sq::cli::rtlsim, "Simulate the exported Verilog cycle by cycle (Verilator) against the integer engine; FIFO sizing"},
+    {"synth-rtl", sq::cli::synth_rtl, "Synthesize the exported Verilog with Yosys (UltraScale+), per unit beside the cost model"},
     {"seu", sq::cli::seu, "single-event-upset campaigns on an export: per-layer vulnerability, ECC and TMR"},
     {"study", sq::cli::study, "the paper's pipeline end to end on a dataset, with report.md (--resume)"},
     {"bench", sq::cli::bench, "benchmarks: train-step, infer, loader (JSON)"},

@@ -5,16 +5,21 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <functional>
 #include <nlohmann/json.hpp>
 
 #include "data/dataset.h"
 #include "data/loader.h"
 #include "export/from_model.h"
-#include "export/hls/folding.h"
-#include "export/hls/units.h"
+#include "export/dataflow/fifo_sim.h"
+#include "export/dataflow/folding.h"
+#include "export/dataflow/units.h"
+#include "export/int_format.h"
 #include "export/int_graph_backbone.h"
 #include "export/passes.h"
+#include "export/rtl/codegen.h"
+#include "export/rtl/rtlsim.h"
 #include "models/ursonet.h"
 #include "quant/quant_backbone.h"
 #include "quant/quantized_ursonet.h"
@@ -24,13 +29,31 @@
 #include "train/loss.h"
 #include "train/orientation.h"
 #include "util/allocator.h"
+#include "util/checksum.h"
 #include "util/error.h"
+#include "util/fs.h"
 #include "util/cpus.h"
 #include "util/shared_cpus.h"
 
 namespace sq {
 
 namespace {
+
+// The streamlined export graph of a quantized model whose activation scales are
+// calibrated on `images` (what the seu and rtlsim benchmarks run on).
+ExportGraph calibrated_graph(const ModelConfig& mc, const BitWidthConfig& bits, const torch::Tensor& images,
+                             const char* what) {
+  MobileURSONet model = make_ursonet(mc, bits);
+  SQ_CHECK(model->quantized(), "bench " << what << " needs --bits of a quantized config");
+  model->eval();
+  start_calibration(*model);
+  {
+    torch::NoGradGuard g;
+    model->forward(images);
+  }
+  finish_calibration(*model);
+  return streamline(build_export_graph(*model));
+}
 
 double peak_rss_mb() {
   rusage u{};
@@ -125,16 +148,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
   if (c.what == "seu") {
     // One step: a design-scope campaign of `trials` single upsets (weights, thresholds,
     // streams) on `batch` frames of a calibrated quantized model, as `seu` runs it.
-    MobileURSONet model = make_ursonet(mc, bits);
-    SQ_CHECK(model->quantized(), "bench seu needs --bits of a quantized config");
-    model->eval();
-    start_calibration(*model);
-    {
-      torch::NoGradGuard g;
-      model->forward(images);
-    }
-    finish_calibration(*model);
-    const ExportGraph g = streamline(build_export_graph(*model));
+    const ExportGraph g = calibrated_graph(mc, bits, images, "seu");
     const DesignMemories mem =
         design_memories(g, solve_folding(dataflow_units(g), 250, 187.5, board_by_name("zcu104")));
     const FaultSimulator sim(g, mem, images);
@@ -149,6 +163,40 @@ nlohmann::json run_bench(const BenchConfig& c) {
     });
     j["trials"] = c.trials;
     j["trials_per_s"] = c.trials / j["median_s"].get<double>();
+    return j;
+  }
+  if (c.what == "rtlsim") {
+    // One step: `batch` frames through the verilated RTL design of a calibrated quantized
+    // model folded for 250 FPS at 187.5 MHz (the Verilator build, cached by the design's
+    // sources, is timed once, outside the steps).
+    const ExportGraph g = calibrated_graph(mc, bits, images, "rtlsim");
+    const FoldingPlan plan = solve_folding(dataflow_units(g), 250, 187.5, board_by_name("zcu104"));
+    const std::string dir = (std::filesystem::temp_directory_path() / "sq_bench_rtlsim").string();
+    std::filesystem::create_directories(dir + "/int");
+    write_int_graph(g, dir + "/int");
+    const std::string fingerprint = fnv1a_hex(read_text_file(dir + "/int/graph.json"));
+    for (const auto& [path, text] : generate_rtl(g, plan, simulate_fifos(plan), fingerprint)) {
+      const std::string file = dir + "/rtl/" + path;
+      std::filesystem::create_directories(std::filesystem::path(file).parent_path());
+      write_file_atomic(file, text);
+    }
+    std::vector<std::vector<float>> frames(c.batch);
+    const torch::Tensor x = images.contiguous();
+    for (int i = 0; i < c.batch; ++i) frames[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
+    RtlsimOptions o;
+    o.export_dir = dir;
+    o.jobs = std::max(1, c.threads);
+    const RtlsimReport built = run_rtlsim(o, {frames[0]});
+    SQ_CHECK(built.bit_exact(), "bench rtlsim: the design is not bit-exact: " << rtlsim_report_text(built));
+    RtlsimReport last;
+    nlohmann::json j = time_steps(c, [&] { last = run_rtlsim(o, frames); });
+    j["verilator_build_s"] = built.build_seconds;
+    j["rebuilt"] = built.rebuilt;
+    j["cycles_per_step"] = last.cycles;
+    j["cycles_per_s"] = last.cycles_per_second;
+    j["interval_cycles"] = last.interval_cycles;
+    j["fps_at_clock"] = last.fps;
+    j["bit_exact"] = last.bit_exact();
     return j;
   }
   if (c.what == "loader") {
@@ -194,7 +242,7 @@ nlohmann::json run_bench(const BenchConfig& c) {
     j.erase("images_per_s");
     return j;
   }
-  SQ_FAIL("bench '" << c.what << "': allowed: train-step, infer, loader, allreduce");
+  SQ_FAIL("bench '" << c.what << "': allowed: train-step, infer, loader, allreduce, seu, rtlsim");
 }
 
 }  // namespace sq

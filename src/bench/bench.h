@@ -9,7 +9,7 @@
 namespace sq {
 
 struct BenchConfig {
-  std::string what = "train-step";  // train-step | infer | loader | allreduce | seu
+  std::string what = "train-step";  // train-step | infer | loader | allreduce | seu | rtlsim
   std::string bits = "float";
   // infer: torch (what eval runs: Float32, or the exact quantized evaluation), int (the
   // export's integer graph), fake-quant (training's forward of a quantized model)

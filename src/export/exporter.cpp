@@ -9,13 +9,15 @@
 
 #include "export/from_model.h"
 #include "export/hls/codegen.h"
+#include "export/rtl/codegen.h"
 #include "export/hls/finn_config.h"
-#include "export/hls/units.h"
+#include "export/dataflow/units.h"
 #include "export/int_format.h"
 #include "export/passes.h"
 #include "export/qonnx.h"
 #include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
+#include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -28,10 +30,11 @@ std::vector<ExportFormat> parse_export_formats(const std::string& list) {
     if (f == "qonnx") out.push_back(ExportFormat::Qonnx);
     else if (f == "int") out.push_back(ExportFormat::Int);
     else if (f == "hls") out.push_back(ExportFormat::Hls);
+    else if (f == "rtl") out.push_back(ExportFormat::Rtl);
     else if (f == "finn") out.push_back(ExportFormat::Finn);
-    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int, hls, finn (comma-separated)");
+    else SQ_FAIL("--format '" << f << "' is not an export format; allowed: qonnx, int, hls, rtl, finn (comma-separated)");
   }
-  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int, hls, finn (comma-separated)");
+  SQ_CHECK(!out.empty(), "--format is empty; allowed: qonnx, int, hls, rtl, finn (comma-separated)");
   return out;
 }
 
@@ -54,7 +57,10 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   // csim checks the HLS project against the integer graph: hls brings int along.
   std::vector<ExportFormat> wanted = o.formats;
   const auto has = [&](ExportFormat f) { return std::find(wanted.begin(), wanted.end(), f) != wanted.end(); };
-  if (has(ExportFormat::Hls) && !has(ExportFormat::Int)) wanted.insert(wanted.begin(), ExportFormat::Int);
+  // csim and rtlsim check the designs against the integer graph: hls and rtl bring int
+  // along, written first (rtl/design.json records its fingerprint).
+  if ((has(ExportFormat::Hls) || has(ExportFormat::Rtl)) && !has(ExportFormat::Int)) wanted.push_back(ExportFormat::Int);
+  std::stable_partition(wanted.begin(), wanted.end(), [](ExportFormat f) { return f == ExportFormat::Int; });
   // hls and finn share one folding and FIFO simulation.
   auto fold = [&]() {
     if (!result.folding) {
@@ -83,6 +89,19 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       write_int_graph(result.graph, sub);
       result.files.push_back("int/graph.json");
       formats.push_back("int");
+    } else if (f == ExportFormat::Rtl) {
+      fold();
+      const std::string sub = join_path(dir.path(), "rtl");
+      const std::string fingerprint = fnv1a_hex(read_text_file(join_path(dir.path(), "int/graph.json")));
+      for (const auto& [path, text] : generate_rtl(result.graph, *result.folding, *result.fifos, fingerprint)) {
+        const std::string file = join_path(sub, path);
+        std::filesystem::create_directories(std::filesystem::path(file).parent_path());
+        write_file_atomic(file, text);
+      }
+      write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
+      result.files.push_back("rtl/spacequant_top.v");
+      result.files.push_back("rtl/design.json");
+      formats.push_back("rtl");
     } else {
       const std::string sub = join_path(dir.path(), "hls");
       std::filesystem::create_directories(sub);

@@ -5,9 +5,12 @@
 //   DIR/hls/            --format hls (with int/, which csim compares against):
 //                       folding.json (the folding by unit), folding.md (per-unit cycles
 //                       and resources, totals against the board, FIFOs)
-//                       (export/hls/folding.h), and the HLS C++ project: top.cpp,
+//                       (export/dataflow/folding.h), and the HLS C++ project: top.cpp,
 //                       params/*.h, the sq_hls library, the g++ shim, csim_main.cpp,
 //                       CMakeLists.txt, run_hls.tcl, design.json (export/hls/codegen.h)
+//   DIR/rtl/            --format rtl (with int/): the same design as synthesizable Verilog,
+//                       the module library, spacequant_top.v, mem/*.memh, vivado.tcl, design.json,
+//                       the Verilator test bench (export/rtl/codegen.h; rtlsim.h runs it)
 //   DIR/finn/           --format finn: model.onnx (the backbone's QONNX with UINT8 code
 //                       input, no input Quant: what FINN's ConvertQONNXtoFINN takes) and
 //                       folding_config.json (FINN's node names; export/hls/finn_config.h)
@@ -19,12 +22,12 @@
 #include <vector>
 
 #include "export/graph.h"
-#include "export/hls/fifo_sim.h"
-#include "export/hls/folding.h"
+#include "export/dataflow/fifo_sim.h"
+#include "export/dataflow/folding.h"
 
 namespace sq {
 
-enum class ExportFormat { Qonnx, Int, Hls, Finn };
+enum class ExportFormat { Qonnx, Int, Hls, Rtl, Finn };
 // "qonnx,int" -> formats; errors name the value and what is allowed.
 std::vector<ExportFormat> parse_export_formats(const std::string& list);
 
@@ -34,7 +37,7 @@ struct ExportOptions {
   bool backbone_only = false;  // QONNX without the float heads
   int64_t qonnx_batch = 1;     // QONNX: the static batch dimension (FINN streams frames one by one)
   bool force = false;          // replace an existing non-empty DIR
-  // --format hls: folding for this frame rate at this clock, resources on this board.
+  // --format hls / rtl / finn: folding for this frame rate at this clock, resources on this board.
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
   double max_utilization = 0.85;  // of every resource of the board, in the folding

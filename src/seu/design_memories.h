@@ -17,7 +17,7 @@
 #include <vector>
 
 #include "export/graph.h"
-#include "export/hls/folding.h"
+#include "export/dataflow/folding.h"
 
 namespace sq {
 

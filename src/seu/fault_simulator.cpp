@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <limits>
 
-#include "export/hls/units.h"
+#include "export/dataflow/units.h"
 #include "seu/secded.h"
 #include "util/error.h"
 

@@ -1,5 +1,5 @@
 // What protecting a unit costs on the FPGA, priced with the same cost model as the
-// folding (export/hls/cost_model.h), so that a protected design can be checked against
+// folding (export/dataflow/cost_model.h), so that a protected design can be checked against
 // the board:
 //   ECC   every word of the unit's weight and threshold memories grows by the SECDED
 //         check bits of each 64-bit chunk (seu/secded.h): the memory is priced again at
@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "export/hls/folding.h"
+#include "export/dataflow/folding.h"
 
 namespace sq {
 

@@ -10,7 +10,7 @@
 #include <sstream>
 
 #include "export/export_split.h"
-#include "export/hls/units.h"
+#include "export/dataflow/units.h"
 #include "export/int_format.h"
 #include "seu/fault_simulator.h"
 #include "seu/pose_readout.h"

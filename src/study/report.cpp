@@ -88,6 +88,27 @@ void table_one(std::ostringstream& out, const std::string& dir) {
       out << " (first: " << csim.at("first_mismatches").at(0).dump() << ")";
   }
   out << ".\n\n";
+  if (file_exists(join_path(dir, "rtlsim.json"))) {
+    const nlohmann::json rt = read_json_file(join_path(dir, "rtlsim.json"));
+    if (rt.contains("skipped")) {
+      out << "rtlsim: skipped (" << rt.at("skipped").get<std::string>() << ").\n\n";
+    } else {
+      out << "rtlsim (the same design as Verilog, cycle by cycle, Verilator): " << rt.at("frames").get<int>()
+          << " validation frames back to back, " << rt.at("mismatches").get<int64_t>() << " of "
+          << rt.at("codes").get<int64_t>() << " output codes differ from the integer engine"
+          << (rt.at("bit_exact").get<bool>() ? " (so its poses on those frames are the allocated row's)" : "")
+          << "; measured " << fmt("%.1f", rt.at("fps").get<double>()) << " FPS (" << rt.at("interval_cycles").get<int64_t>()
+          << " clocks a frame) against the folding's " << fmt("%.1f", rt.at("estimated_fps").get<double>()) << " FPS ("
+          << rt.at("estimated_cycles_per_frame").get<int64_t>() << " clocks, " << rt.at("estimated_bottleneck").get<std::string>()
+          << "); first-frame latency " << rt.at("latency_cycles").get<int64_t>() << " clocks.";
+      int64_t full = 0, n = 0;
+      for (const auto& f : rt.at("fifos")) {
+        ++n;
+        full += f.at("max_occupancy").get<int64_t>() >= f.at("depth").get<int64_t>();
+      }
+      out << " " << full << " of " << n << " FIFOs reached their depth.\n\n";
+    }
+  }
   if (!agreement.is_null()) {
     // Every quantized value of the allocated model on every validation image: the
     // mixed rows are the exact evaluation, so this is what makes the rows equal.

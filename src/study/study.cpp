@@ -9,9 +9,10 @@
 #include <set>
 
 #include "export/exporter.h"
-#include "export/hls/cost_model.h"
-#include "export/hls/layer_cost.h"
+#include "export/dataflow/cost_model.h"
+#include "export/dataflow/layer_cost.h"
 #include "export/hls/csim.h"
+#include "export/rtl/rtlsim.h"
 #include "export/engine_agreement.h"
 #include "export/int_graph_backbone.h"
 #include "models/layer_table.h"
@@ -44,6 +45,7 @@ StudyConfig StudyConfig::for_scale(const std::string& scale) {
     c.qat_epochs = 20;
     c.sweep_epochs = 5;
     c.sweep_layers = "";
+    c.rtlsim_images = 32;
   } else {
     SQ_FAIL("--scale '" << scale << "': allowed: quick, full");
   }
@@ -63,6 +65,7 @@ nlohmann::json study_config_to_json(const StudyConfig& c) {
           {"sweep_layers", c.sweep_layers},
           {"ptq_images", c.ptq_images},
           {"hessian_samples", c.hessian_samples},
+          {"rtlsim_images", c.rtlsim_images},
           {"allocation_method", c.allocation_method},
           {"candidates", c.candidates},
           {"target_fps", c.target_fps},
@@ -85,6 +88,8 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
     c.sweep_epochs = json_number<decltype(c.sweep_epochs)>(j.at("sweep_epochs"), "'" + where + "': 'sweep_epochs'");
     c.sweep_layers = j.at("sweep_layers");
     if (j.contains("ptq_images")) c.ptq_images = json_number<int>(j["ptq_images"], "'" + where + "': 'ptq_images'");
+    if (j.contains("rtlsim_images"))
+      c.rtlsim_images = json_number<int>(j["rtlsim_images"], "'" + where + "': 'rtlsim_images'");
     if (j.contains("hessian_samples"))
       c.hessian_samples = json_number<int>(j["hessian_samples"], "'" + where + "': 'hessian_samples'");
     c.allocation_method = j.value("allocation_method", c.allocation_method);
@@ -104,7 +109,8 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
 const std::vector<std::string>& study_stages() {
   static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
                                                "paper",       "allocated", "paper_seed2",     "allocated_seed2",
-                                               "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim"};
+                                               "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim",
+                                               "rtlsim"};
   return stages;
 }
 
@@ -201,7 +207,7 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
       allocate_budget(costs, table, weight_kbits(paper, table), c.candidates, paper.shared_act_bits(), fixed);
   const Allocation a = keep_reference_unless_better(best, costs, table, paper);
   // The same at equal FPGA resources: the LUT and BRAM18 of the paper map's units folded
-  // for the target frame rate on the board (export/hls/layer_cost.h).
+  // for the target frame rate on the board (export/dataflow/layer_cost.h).
   std::set<int> wbits(c.candidates.begin(), c.candidates.end());
   for (const auto& l : paper.layers()) wbits.insert(l.weight_bits);
   const BudgetCosts fpga = fpga_costs(table, {wbits.begin(), wbits.end()}, {paper.shared_act_bits()}, c.target_fps,
@@ -319,7 +325,7 @@ void export_stage(const StudyConfig& c, const StudyPaths& p) {
   ExportOptions o;
   o.checkpoint = p.best("allocated");
   o.out = p.at("export");
-  o.formats = {ExportFormat::Qonnx, ExportFormat::Int, ExportFormat::Hls};
+  o.formats = {ExportFormat::Qonnx, ExportFormat::Int, ExportFormat::Hls, ExportFormat::Rtl};
   o.force = true;
   o.target_fps = c.target_fps;
   o.clock_mhz = c.clock_mhz;
@@ -366,6 +372,28 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
               static_cast<long long>(total.codes), static_cast<long long>(total.mismatches));
 }
 
+// The same design as Verilog, cycle by cycle, on the first validation images: every
+// output code against the integer engine (so its poses are the allocated row's on
+// those images), the measured frame rate against the folding's, the FIFOs' occupancy.
+void rtlsim_stage(const StudyConfig& c, const StudyPaths& p) {
+  if (c.rtlsim_images <= 0) {
+    write_json_atomic(p.at("rtlsim.json"), {{"skipped", "rtlsim_images is 0"}});
+    std::printf("study rtlsim: skipped (rtlsim_images 0)\n");
+    return;
+  }
+  RtlsimOptions o;
+  o.export_dir = p.at("export");
+  o.jobs = std::max(1, c.threads);
+  const auto images = csim_images(c.data, o.export_dir, "val", c.rtlsim_images);
+  const RtlsimReport r = run_rtlsim(o, images);
+  write_json_atomic(p.at("rtlsim.json"), rtlsim_report_json(r));
+  std::printf("study rtlsim: %d frames, %lld codes, %lld differ from the integer engine; %.1f FPS measured, "
+              "%lld clocks a frame (estimated %lld)\n",
+              r.frames, static_cast<long long>(r.codes), static_cast<long long>(r.mismatches), r.fps,
+              static_cast<long long>(r.interval_cycles), static_cast<long long>(r.estimated_cycles));
+  SQ_CHECK(!r.deadlock, "study rtlsim: " << r.deadlock_detail);
+}
+
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
   static const std::set<std::string> training{"float",       "int8",           "paper",
                                                "allocated",   "paper_seed2",    "allocated_seed2",
@@ -376,6 +404,7 @@ void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths&
   if (stage == "eval") return eval_stage(c, p);
   if (stage == "export") return export_stage(c, p);
   if (stage == "csim") return csim_stage(c, p);
+  if (stage == "rtlsim") return rtlsim_stage(c, p);
   SQ_FAIL("study: unknown stage '" << stage << "'");
 }
 
@@ -416,7 +445,7 @@ StudyResult run_study(const StudyConfig& requested) {
     // --force starts over: no stage may pick up a previous study's runs.
     for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2",
                             "allocated_fpga", "allocated_fpga_seed2", "allocated_fpga.json", "export",
-                            "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json",
+                            "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json", "rtlsim.json",
                             "report.md"})
       fs::remove_all(p.at(old));
     state = {{"format", "spacequant.study/1"}, {"config", study_config_to_json(c)}, {"stages", nlohmann::json::object()}};

@@ -19,6 +19,10 @@
 //                quantized model's quantizer health                DIR/eval.json
 //   export       QONNX, integer graph, HLS C++ folded for the fps  DIR/export/
 //   csim         the HLS C++ on every validation image, its poses  DIR/csim.json
+//   rtlsim       the same design as Verilog, cycle by cycle
+//                (Verilator), on the first rtlsim_images
+//                validation images: codes against the integer
+//                engine, measured vs estimated FPS, FIFO occupancy DIR/rtlsim.json
 // then DIR/report.md (report.h) from what the stages wrote. DIR/study.json records the
 // config and each finished stage with its time; --resume skips finished stages and
 // continues a stage a kill interrupted (training resumes from last.pt, the sweep
@@ -46,6 +50,7 @@ struct StudyConfig {
   std::string sweep_layers = "roles";  // the qat sweep's layers ("" = all 52; "roles": every role)
   int ptq_images = 256;               // ptq: batch-norm re-estimation images
   int hessian_samples = 64;           // hessian: Hutchinson samples
+  int rtlsim_images = 8;              // rtlsim: validation frames through the Verilog (0: no rtlsim stage)
   std::string allocation_method = "hessian";  // whose sensitivities the allocation uses
   std::vector<int> candidates{3, 4, 6, 8};  // allocation's weight bit widths
   double target_fps = 250, clock_mhz = 187.5;

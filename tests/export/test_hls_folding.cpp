@@ -11,11 +11,11 @@
 #include <nlohmann/json.hpp>
 
 #include "export/from_model.h"
-#include "export/hls/fifo_sim.h"
+#include "export/dataflow/fifo_sim.h"
 #include "export/hls/finn_config.h"
-#include "export/hls/folding.h"
-#include "export/hls/layer_cost.h"
-#include "export/hls/units.h"
+#include "export/dataflow/folding.h"
+#include "export/dataflow/layer_cost.h"
+#include "export/dataflow/units.h"
 #include "export/passes.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"

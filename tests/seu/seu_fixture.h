@@ -10,8 +10,8 @@
 #include <set>
 
 #include "export/from_model.h"
-#include "export/hls/folding.h"
-#include "export/hls/units.h"
+#include "export/dataflow/folding.h"
+#include "export/dataflow/units.h"
 #include "export/passes.h"
 #include "seu/design_memories.h"
 #include "seu/fault_simulator.h"

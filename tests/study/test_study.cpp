@@ -28,7 +28,7 @@ using namespace sq::test;
 
 const char* kTiny =
     " --image-size 32x32 --width-mult 0.35 --ori-bins 4 --batch 8 --float-epochs 2 --qat-epochs 1 --sweep-epochs 1"
-    " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --workers 1";
+    " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --rtlsim-images 2 --workers 1";
 
 std::string make_data(const std::string& root) {
   const auto r = run_cli("synth --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
@@ -72,8 +72,8 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   for (const auto& s : sq::study_stages()) EXPECT_TRUE(state["stages"].contains(s)) << s;
   for (const char* f : {"float/best.pt", "int8/best.pt", "paper/best.pt", "allocated/best.pt", "paper_seed2/best.pt",
                         "allocated_seed2/best.pt", "allocated_fpga/best.pt", "allocated_fpga.json", "allocated.json", "allocation.json", "allocated_bit_width.json",
-                        "sensitivity/results.csv", "eval.json", "csim.json", "export/model.onnx", "export/hls/top.cpp",
-                        "report.md"})
+                        "sensitivity/results.csv", "eval.json", "csim.json", "rtlsim.json", "export/model.onnx",
+                        "export/hls/top.cpp", "export/rtl/spacequant_top.v", "report.md"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
   // The qat sweep measured the two layers asked for and its two baselines; ptq every
@@ -106,6 +106,11 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   EXPECT_EQ(csim["metrics"]["esa_score"], eval[4]["esa_score"]);
   EXPECT_EQ(csim["metrics"]["e_q_deg"], eval[4]["e_q_deg"]);
   EXPECT_EQ(csim["metrics"]["count"], eval[4]["count"]);
+  // The Verilog of the same design, cycle by cycle, equals the integer engine too.
+  const auto rtlsim = read(out + "/rtlsim.json");
+  EXPECT_TRUE(rtlsim["bit_exact"].get<bool>()) << rtlsim.dump(1);
+  EXPECT_GT(rtlsim["frames"].get<int>(), 0);
+  EXPECT_GT(rtlsim["fps"].get<double>(), 0);
   std::stringstream report;
   report << std::ifstream(out + "/report.md").rdbuf();
   for (const char* s : {"Table I", "Int8 QAT", "allocated, csim (HLS C++)", "equals the allocated mixed row",
@@ -118,7 +123,9 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   // A second resume has nothing left to do.
   r = run_cli("study --out " + out + " --resume");
   ASSERT_EQ(r.rc, 0) << r.output;
-  EXPECT_NE(r.output.find("0 stages ran, 13 were done before"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("0 stages ran, " + std::to_string(sq::study_stages().size()) + " were done before"),
+            std::string::npos)
+      << r.output;
   EXPECT_EQ(read(out + "/eval.json")["seed_rows"].size(), 4u);
   EXPECT_EQ(read(out + "/eval.json")["diagnostics"].size(), 7u);
   // The FPGA allocation stays within the paper map's LUT and BRAM18.

@@ -16,42 +16,10 @@ namespace {
 // to (Vitis HLS user guide UG1399, "Declaring/Defining ap_[u] Variables").
 constexpr int64_t kDefaultMaxApIntWidth = 1024, kMaxApIntWidth = 4096;
 
-// A C identifier for unit i: "u07_features_3_conv_0_0".
-std::string ident(size_t i, const std::string& name) {
-  char prefix[32];
-  std::snprintf(prefix, sizeof prefix, "u%02zu_", i);
-  std::string id = prefix;
-  for (char c : name) id += std::isalnum(static_cast<unsigned char>(c)) ? c : '_';
-  return id;
-}
-
 std::string quoted(const std::string& s) { return "\"" + s + "\""; }
 
 // An AXI4-Stream word holds whole bytes (a DMA's TDATA): the width rounded up to 8.
 int64_t axi_width(int64_t bits) { return (bits + 7) / 8 * 8; }
-
-const Node& node_named(const ExportGraph& g, const std::string& name) {
-  for (const Node& n : g.nodes)
-    if (n.name == name) return n;
-  SQ_FAIL("HLS: no node '" << name << "' in the export graph");
-}
-
-// The stream word's element type of a value.
-struct Elements {
-  int bits = 8;
-  bool is_signed = false;
-};
-Elements elements_of(const Value& v) { return {v.type.bits, v.type.is_signed}; }
-
-// One stream as its reader sees it.
-struct Stream {
-  std::string var;
-  int64_t elems = 1;  // elements per word
-  Elements type;
-  int64_t elements_per_frame = 0;
-  int64_t width() const { return elems * type.bits; }
-  int64_t words() const { return elements_per_frame / elems; }
-};
 
 // Writes a flat, brace-elided initializer, twelve numbers a line.
 class ArrayWriter {
@@ -66,25 +34,6 @@ class ArrayWriter {
   std::ostringstream& out_;
   int64_t n_ = 0;
 };
-
-// The hex digits (most significant first, width / 4 rounded up) of a word of `count`
-// weights of `bits` each (BIPOLAR: one bit, 1 for +1), element 0 in the low bits.
-std::string weight_word(const std::vector<int64_t>& w, int bits, bool bipolar) {
-  const int b = bipolar ? 1 : bits;
-  const int64_t width = static_cast<int64_t>(w.size()) * b;
-  std::vector<uint8_t> nibbles((width + 3) / 4, 0);  // least significant first
-  for (size_t i = 0; i < w.size(); ++i) {
-    const uint64_t raw = bipolar ? (w[i] > 0 ? 1 : 0) : static_cast<uint64_t>(w[i]) & ((uint64_t(1) << b) - 1);
-    for (int k = 0; k < b; ++k)
-      if ((raw >> k) & 1) {
-        const int64_t bit = static_cast<int64_t>(i) * b + k;
-        nibbles[bit / 4] |= static_cast<uint8_t>(1 << (bit % 4));
-      }
-  }
-  std::string digits;
-  for (auto it = nibbles.rbegin(); it != nibbles.rend(); ++it) digits += "0123456789abcdef"[*it];
-  return digits;
-}
 
 // The word's literal in the ap_uint<width> ROM: an integer up to 64 bits, else a hex string.
 std::string word_literal(const std::string& digits, int64_t width) {
@@ -105,16 +54,6 @@ std::vector<std::string> word_limbs(const std::string& digits) {
   }
   return limbs;
 }
-
-// The memories of one unit: SIMD-weight words per PE, thresholds per PE, channel fold
-// and level, directions per PE and fold.
-struct UnitMemories {
-  const std::vector<std::string>* weight_words = nullptr;  // [PE][TILES], row-major
-  int64_t weight_width = 0, tiles = 0;
-  bool block_ram = false;
-  bool thresholds_block_ram = false;  // packed [PE][NF] words in block RAM
-  const MultiThreshold* thresholds = nullptr;
-};
 
 // params/<unit>.h: the unit as a function of its own, holding its read-only memories as
 // static const arrays (Vitis HLS partitions and binds an array in the function that
@@ -183,20 +122,15 @@ std::string unit_header(const std::string& id, const std::string& comment, const
   const MultiThreshold& mt = *m.thresholds;
   const int64_t channels = mt.channels(), folds = channels / pe;
   const int64_t levels = channels ? static_cast<int64_t>(mt.thresholds[0].size()) : 0;
-  const int tbits = threshold_bits(mt);
+  const int tbits = m.threshold_bits;
   const std::string per_fold = "[" + std::to_string(pe) + "][" + std::to_string(folds) + "]";
-  // In block RAM: one word of LEVELS packed thresholds per PE and fold.
-  std::vector<std::string> packed;
-  if (m.thresholds_block_ram)
-    for (int64_t p = 0; p < pe; ++p)
-      for (int64_t nf = 0; nf < folds; ++nf) packed.push_back(weight_word(mt.thresholds[nf * pe + p], tbits, false));
   for (const bool synthesis : {true, false}) {
     out << (synthesis ? "#ifdef __SYNTHESIS__\n" : "#else  // C simulation: the same values, loaded once\n");
-    if (m.weight_words)
+    if (!m.weight_words.empty())
       packed_rom(out, "weights", m.weight_width, "[" + std::to_string(pe) + "][" + std::to_string(m.tiles) + "]",
-                 *m.weight_words, m.block_ram ? "bram" : "lutram", synthesis);
+                 m.weight_words, m.weights_block_ram ? "bram" : "lutram", synthesis);
     if (m.thresholds_block_ram)
-      packed_rom(out, "thresholds", levels * tbits, per_fold, packed, "bram", synthesis);
+      packed_rom(out, "thresholds", levels * tbits, per_fold, m.threshold_words, "bram", synthesis);
     else
       level_rom(out, "ap_int<" + std::to_string(tbits) + ">", per_fold + "[" + std::to_string(levels) + "]", mt, pe,
                 synthesis);
@@ -212,50 +146,34 @@ std::string unit_header(const std::string& id, const std::string& comment, const
   return out.str();
 }
 
-// Walks the folded units in dataflow order and writes top.cpp's body and the params.
+// Renders the design's blocks in dataflow order into top.cpp's body and the params.
 class PipelineWriter {
  public:
-  PipelineWriter(const ExportGraph& g, const FoldingPlan& plan, const FifoSimulation& fifos) : g_(g), plan_(plan) {
-    for (const FifoDepth& f : fifos.fifos) depth_[{f.from, f.to}] = f.depth_words;
-    for (const FoldedUnit& fu : plan.units)
-      for (const auto& in : fu.unit.inputs) readers_[in].push_back(fu.unit.name);
-    const Value& in = g.value(g.input);
-    const Node& quant = *g.consumers(g.input).at(0);
-    const Value& codes = g.value(quant.output);
-    input_ = {"s_in", in.shape[0], elements_of(codes), in.shape[0] * in.shape[1] * in.shape[2]};
-    declare_stream(input_.var, input_.width());
-    note_width(axi_width(input_.width()), "the top's input stream");
-    body_ << "  sqhls::AxisToStream<" << input_.width() << ", " << axi_width(input_.width()) << ", " << input_.words()
-          << "ull>(in, s_in, \"input.axis\");\n";
-    outputs_["input"] = {input_};
-  }
+  explicit PipelineWriter(const DataflowDesign& d) : d_(d) {}
 
   void write(std::map<std::string, std::string>& files, nlohmann::json& design) {
-    SQ_CHECK(!plan_.units.empty(), "HLS: the folding plan has no units");
+    for (const DesignBlock& b : d_.blocks) block(b);
     nlohmann::json units = nlohmann::json::array();
-    for (size_t i = 0; i < plan_.units.size(); ++i) {
-      const FoldedUnit& fu = plan_.units[i];
-      const std::string id = ident(i, fu.unit.name);
-      std::vector<std::string> counters{fu.unit.name};
-      unit(fu, id, counters);
+    for (size_t i = 0; i < d_.plan->units.size(); ++i) {
+      const FoldedUnit& fu = d_.plan->units[i];
       units.push_back({{"name", fu.unit.name},
                        {"kind", unit_kind_name(fu.unit.kind)},
                        {"pe", fu.folding.pe},
                        {"simd", fu.folding.simd},
                        {"estimated_cycles", fu.cycles},
-                       {"counters", counters}});
+                       {"counters", d_.counters[i]}});
     }
     for (const auto& [path, text] : files_) files[path] = text;
-    body_ << "  sqhls::StreamToAxis<" << output_.width() << ", " << axi_width(output_.width()) << ", " << output_.words()
-          << "ull>(s_out, out, \"output.axis\");\n";
+    const DesignStream& input = d_.streams[d_.input_stream];
+    const DesignStream& output = d_.streams[d_.output_stream];
     design["units"] = units;
-    design["converters"] = converters_;
+    design["converters"] = d_.converters;
     design["widest_ap_int"] = {{"bits", widest_}, {"what", widest_what_}};
-    design["input"] = {{"shape", g_.value(g_.input).shape}, {"bits", input_.type.bits}, {"signed", input_.type.is_signed},
-                       {"elements_per_word", input_.elems}, {"axis_bits", axi_width(input_.width())}};
-    design["output"] = {{"value", g_.output}, {"shape", g_.value(g_.output).shape}, {"bits", output_.type.bits},
-                        {"signed", output_.type.is_signed}, {"elements_per_word", output_.elems},
-                        {"axis_bits", axi_width(output_.width())}};
+    design["input"] = {{"shape", d_.input_shape}, {"bits", input.bits}, {"signed", input.is_signed},
+                       {"elements_per_word", input.elems}, {"axis_bits", axi_width(input.width())}};
+    design["output"] = {{"value", d_.output_value}, {"shape", d_.output_shape}, {"bits", output.bits},
+                        {"signed", output.is_signed}, {"elements_per_word", output.elems},
+                        {"axis_bits", axi_width(output.width())}};
     design["interface"] = "ap_ctrl_none; AXI4-Stream in and out (TLAST on each frame's last output word)";
 
     std::ostringstream top;
@@ -270,8 +188,8 @@ class PipelineWriter {
         << decl_.str() << "\n" << body_.str() << "}\n";
     files["top.cpp"] = top.str();
 
-    const auto& in_shape = g_.value(g_.input).shape;
-    const auto& out_shape = g_.value(g_.output).shape;
+    const auto& in_shape = d_.input_shape;
+    const auto& out_shape = d_.output_shape;
     std::ostringstream h;
     h << "// The generated pipeline's interface: NHWC pixel streams, elements packed least\n"
          "// significant first (sq_hls/packing.h).\n#pragma once\n\n";
@@ -281,71 +199,46 @@ class PipelineWriter {
         << "#define AP_INT_MAX_W " << widest_ << "\n\n";
     h << "#include <ap_axi_sdata.h>\n#include <ap_int.h>\n#include <hls_stream.h>\n\n"
       << "constexpr unsigned SQ_IN_C = " << in_shape[0] << ", SQ_IN_H = " << in_shape[1] << ", SQ_IN_W = " << in_shape[2]
-      << ";\nconstexpr unsigned SQ_IN_BITS = " << input_.type.bits << ", SQ_IN_ELEMS = " << input_.elems
-      << ", SQ_IN_WIDTH = " << input_.width() << ";\nconstexpr bool SQ_IN_SIGNED = " << (input_.type.is_signed ? "true" : "false")
+      << ";\nconstexpr unsigned SQ_IN_BITS = " << input.bits << ", SQ_IN_ELEMS = " << input.elems
+      << ", SQ_IN_WIDTH = " << input.width() << ";\nconstexpr bool SQ_IN_SIGNED = " << (input.is_signed ? "true" : "false")
       << ";\nconstexpr unsigned SQ_OUT_C = " << out_shape[0] << ", SQ_OUT_H = " << out_shape[1] << ", SQ_OUT_W = " << out_shape[2]
-      << ";\nconstexpr unsigned SQ_OUT_BITS = " << output_.type.bits << ", SQ_OUT_ELEMS = " << output_.elems
-      << ", SQ_OUT_WIDTH = " << output_.width() << ";\nconstexpr bool SQ_OUT_SIGNED = "
-      << (output_.type.is_signed ? "true" : "false") << ";\n"
+      << ";\nconstexpr unsigned SQ_OUT_BITS = " << output.bits << ", SQ_OUT_ELEMS = " << output.elems
+      << ", SQ_OUT_WIDTH = " << output.width() << ";\nconstexpr bool SQ_OUT_SIGNED = "
+      << (output.is_signed ? "true" : "false") << ";\n"
       << "// The AXI4-Stream words: the stream word in the low bits, widened to whole bytes.\n"
-      << "constexpr unsigned SQ_IN_AXIS_WIDTH = " << axi_width(input_.width()) << ", SQ_OUT_AXIS_WIDTH = "
-      << axi_width(output_.width()) << ";\ntypedef ap_axiu<SQ_IN_AXIS_WIDTH, 0, 0, 0> sq_axis_in;\n"
+      << "constexpr unsigned SQ_IN_AXIS_WIDTH = " << axi_width(input.width()) << ", SQ_OUT_AXIS_WIDTH = "
+      << axi_width(output.width()) << ";\ntypedef ap_axiu<SQ_IN_AXIS_WIDTH, 0, 0, 0> sq_axis_in;\n"
       << "typedef ap_axiu<SQ_OUT_AXIS_WIDTH, 0, 0, 0> sq_axis_out;\n\n"
       << "void spacequant_top(hls::stream<sq_axis_in>& in, hls::stream<sq_axis_out>& out);\n";
     files["top.h"] = h.str();
   }
 
  private:
-  // A new stream carrying `value` (pixels x channels), `elems` elements a word.
-  Stream declare(const std::string& var, const std::string& value, int64_t elems, int64_t depth) {
-    const Value& v = g_.value(value);
-    Stream s{var, elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
-    declare_stream(var, s.width());
-    decl_ << "#pragma HLS STREAM variable=" << var << " depth=" << std::max<int64_t>(depth, 2) << "\n"
-          << "#pragma HLS BIND_STORAGE variable=" << var << " type=fifo impl=" << (depth > kFifoSrlDepth ? "bram" : "srl")
-          << "\n";
-    return s;
-  }
+  const DesignStream& stream(int i) const { return d_.streams[i]; }
+  const std::string& var(int i) const { return d_.streams[i].var; }
 
-  // The next unread output stream of `producer`, as `reader` needs it (`elems` a word).
-  Stream take(const std::string& producer, const std::string& reader, int64_t elems) {
-    auto& outs = outputs_.at(producer);
-    const int k = taken_[producer]++;
-    SQ_CHECK(k < static_cast<int>(outs.size()), "HLS: unit '" << producer << "' is read more often than it has streams");
-    Stream s = outs[k];
-    if (s.elems == elems) return s;
-    // A width converter between the producer's PE and the reader's SIMD.
-    const std::string var = s.var + "_to" + std::to_string(elems);
-    const std::string name = producer + "->" + reader + ".dwc";
-    Stream t = s;
-    t.var = var;
-    t.elems = elems;
-    declare_stream(var, t.width());
-    note_width(std::lcm(s.width(), t.width()), "converter " + name + "'s chunk");
-    body_ << "  sqhls::StreamingDataWidthConverter<" << s.width() << ", " << t.width() << ", "
-          << s.elements_per_frame * s.type.bits << "ull>(" << s.var << ", " << var << ", " << quoted(name) << ");\n";
-    converters_.push_back(name);
-    return t;
+  // An hls::stream for a block's output; a sized FIFO gets its depth and memory.
+  void declare(const DesignStream& s) {
+    decl_ << "  hls::stream<ap_uint<" << s.width() << ">> " << s.var << "(\"" << s.var << "\");\n";
+    note_width(s.width(), "stream " + s.var);
+    if (s.fifo_depth > 0)
+      decl_ << "#pragma HLS STREAM variable=" << s.var << " depth=" << s.fifo_depth << "\n"
+            << "#pragma HLS BIND_STORAGE variable=" << s.var << " type=fifo impl="
+            << (s.fifo_depth > kFifoSrlDepth ? "bram" : "srl") << "\n";
   }
 
   // A unit with memories: its function in params/<id>.h, called from the top.
-  void add_unit(const std::string& id, const std::string& comment, const Stream& in, const Stream& out, int64_t pe,
-                const UnitMemories& mem, const std::string& call) {
+  void add_unit(const DesignBlock& b, const std::string& call) {
+    const DesignStream& in = stream(b.inputs[0]);
+    const DesignStream& out = stream(b.outputs[0]);
     const std::string signature = "hls::stream<ap_uint<" + std::to_string(in.width()) + ">>& in, hls::stream<ap_uint<" +
                                   std::to_string(out.width()) + ">>& out";
-    if (mem.weight_words) note_width(mem.weight_width, "unit " + id + "'s weight word");
-    if (mem.thresholds_block_ram) {
-      const auto& t = mem.thresholds->thresholds;
-      note_width(static_cast<int64_t>(t.at(0).size()) * threshold_bits(*mem.thresholds), "unit " + id + "'s threshold word");
-    }
-    files_["params/" + id + ".h"] = unit_header(id, comment, signature, pe, mem, call);
-    includes_ << "#include \"params/" << id << ".h\"\n";
-    body_ << "  " << id << "::run(" << in.var << ", " << out.var << ");\n";
-  }
-
-  void declare_stream(const std::string& var, int64_t width) {
-    decl_ << "  hls::stream<ap_uint<" << width << ">> " << var << "(\"" << var << "\");\n";
-    note_width(width, "stream " + var);
+    const UnitMemories& m = b.memories;
+    if (!m.weight_words.empty()) note_width(m.weight_width, "unit " + b.ident + "'s weight word");
+    if (m.thresholds_block_ram) note_width(int64_t(m.levels) * m.threshold_bits, "unit " + b.ident + "'s threshold word");
+    files_["params/" + b.ident + ".h"] = unit_header(b.ident, b.comment, signature, b.pe, m, call);
+    includes_ << "#include \"params/" << b.ident << ".h\"\n";
+    body_ << "  " << b.ident << "::run(" << in.var << ", " << out.var << ");\n";
   }
 
   // The widest ap_(u)int the design declares: over ap_int.h's default maximum of 1024
@@ -357,150 +250,83 @@ class PipelineWriter {
     if (width > widest_) widest_ = width, widest_what_ = what;
   }
 
-  int64_t depth(const std::string& from, const std::string& to) const {
-    const auto it = depth_.find({from, to});
-    return it == depth_.end() ? 2 : it->second;
+  static std::string element_args(const DesignStream& s) {
+    return std::to_string(s.bits) + ", " + (s.is_signed ? "true" : "false");
   }
 
-  // The unit's output stream(s): the top's `out` for the graph's output.
-  void produce(const Unit& u, const std::string& id, int64_t elems, int copies) {
-    std::vector<Stream> outs;
-    const auto& readers = readers_[u.name];
-    for (int c = 0; c < copies; ++c) {
-      if (u.output == g_.output && copies == 1 && readers.empty()) {
-        const Value& v = g_.value(u.output);
-        output_ = {"s_out", elems, elements_of(v), v.shape[0] * v.shape[1] * v.shape[2]};
-        declare_stream(output_.var, output_.width());
-        note_width(axi_width(output_.width()), "the top's output stream");
-        outs.push_back(output_);
-        continue;
+  void block(const DesignBlock& b) {
+    for (int s : b.outputs) declare(stream(s));
+    switch (b.kind) {
+      case BlockKind::AxisInput: {
+        const DesignStream& s = stream(b.outputs[0]);
+        note_width(axi_width(s.width()), "the top's input stream");
+        body_ << "  sqhls::AxisToStream<" << s.width() << ", " << axi_width(s.width()) << ", " << s.words() << "ull>(in, "
+              << s.var << ", \"input.axis\");\n";
+        return;
       }
-      SQ_CHECK(c < static_cast<int>(readers.size()), "HLS: unit '" << u.name << "' has no reader for stream " << c);
-      outs.push_back(declare("s_" + id + (copies > 1 ? "_" + std::to_string(c) : ""), u.output, elems,
-                             depth(u.name, readers[c])));
-    }
-    outputs_[u.name] = outs;
-  }
-
-  std::string element_args(const Elements& e) const {
-    return std::to_string(e.bits) + ", " + (e.is_signed ? "true" : "false");
-  }
-
-  void unit(const FoldedUnit& fu, const std::string& id, std::vector<std::string>& counters) {
-    const Unit& u = fu.unit;
-    const int64_t pe = fu.folding.pe, simd = fu.folding.simd;
-    const Elements out_type = elements_of(g_.value(u.output));
-    const int64_t pixels = u.ofm_h * u.ofm_w;
-    switch (u.kind) {
-      case UnitKind::MVAU:
-      case UnitKind::VVAU: {
-        const bool vvau = u.kind == UnitKind::VVAU;
-        const Node& conv = node_named(g_, u.name);
-        const Node& mt = *g_.consumers(conv.output).at(0);
-        const ConvSpec& c = conv.conv;
-        const bool bipolar = c.weight_type().bipolar;
-        const int wbits = bipolar ? 1 : c.weight_bits;
-        const int64_t window_elems = input_elements(u, fu.folding);  // the words the sliding window emits
-        Stream in = take(u.inputs[0], u.name, window_elems);
-        if (u.sliding_window()) {
-          const std::string var = "s_" + id + "_window";
-          declare_stream(var, in.width());
-          body_ << "  sqhls::ConvolutionInputGenerator<" << u.kernel << ", " << u.stride << ", " << u.pad << ", " << u.ifm_h
-                << ", " << u.ifm_w << ", " << u.ofm_h << ", " << u.ofm_w << ", " << u.channels << ", " << window_elems << ", "
-                << in.type.bits << ", " << (vvau ? "true" : "false") << ">(" << in.var << ", " << var << ", "
-                << quoted(u.name + ".swg") << ");\n";
-          counters.push_back(u.name + ".swg");
-          in.var = var;
-        }
-        // Weight words: MVAU row oc, column (ky k + kx) C + ic; VVAU channel, kernel position.
-        const int64_t k2 = u.kernel * u.kernel;
-        const int64_t rows = vvau ? u.channels : u.mh(), cols = vvau ? k2 : u.mw();
-        const int64_t lanes = simd, nf = rows / pe, sf = cols / lanes;
-        std::vector<std::string> words;
-        words.reserve(pe * nf * sf);
-        for (int64_t p = 0; p < pe; ++p)
-          for (int64_t f = 0; f < nf; ++f)
-            for (int64_t s = 0; s < sf; ++s) {
-              std::vector<int64_t> w(lanes);
-              const int64_t row = f * pe + p;
-              for (int64_t l = 0; l < lanes; ++l) {
-                const int64_t col = s * lanes + l;
-                const int64_t index = vvau ? row * k2 + col : row * c.weights_per_channel() + (col % u.channels) * k2 + col / u.channels;
-                w[l] = c.codes.at(index);
-              }
-              words.push_back(weight_word(w, wbits, bipolar));
-            }
-        const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
-        const IntType acc = g_.value(conv.output).type;
-        const int acc_bits = hls_accumulator_bits(acc);
-        std::ostringstream comment;
-        comment << u.name << ": " << unit_kind_name(u.kind) << " PE " << pe << " SIMD " << simd << ", weights "
-                << c.weight_type().name() << " (" << (fu.folding.block_ram ? "block RAM" : "LUTRAM") << "), multiplies in "
-                << (fu.folding.dsp ? "DSPs" : "LUTs") << ", accumulator " << acc.name() << ", output "
-                << g_.value(u.output).type.name() << " (" << levels << " thresholds per channel)";
-        produce(u, id, pe, 1);
-        const Stream& out = outputs_[u.name][0];
+      case BlockKind::AxisOutput: {
+        const DesignStream& s = stream(b.inputs[0]);
+        body_ << "  sqhls::StreamToAxis<" << s.width() << ", " << axi_width(s.width()) << ", " << s.words() << "ull>("
+              << s.var << ", out, \"output.axis\");\n";
+        return;
+      }
+      case BlockKind::WidthConverter: {
+        const DesignStream& s = stream(b.inputs[0]);
+        const DesignStream& t = stream(b.outputs[0]);
+        note_width(std::lcm(s.width(), t.width()), "converter " + b.name + "'s chunk");
+        body_ << "  sqhls::StreamingDataWidthConverter<" << s.width() << ", " << t.width() << ", "
+              << s.elements_per_frame * s.bits << "ull>(" << s.var << ", " << t.var << ", " << quoted(b.name) << ");\n";
+        return;
+      }
+      case BlockKind::SlidingWindow:
+        body_ << "  sqhls::ConvolutionInputGenerator<" << b.kernel << ", " << b.stride << ", " << b.pad << ", " << b.ifm_h
+              << ", " << b.ifm_w << ", " << b.ofm_h << ", " << b.ofm_w << ", " << b.channels << ", " << b.simd << ", "
+              << stream(b.inputs[0]).bits << ", " << (b.depthwise ? "true" : "false") << ">(" << var(b.inputs[0]) << ", "
+              << var(b.outputs[0]) << ", " << quoted(b.name) << ");\n";
+        return;
+      case BlockKind::MVAU:
+      case BlockKind::VVAU: {
+        if (stream(b.outputs[0]).var == "s_out") note_width(axi_width(stream(b.outputs[0]).width()), "the top's output stream");
         std::ostringstream call;
-        if (vvau)
-          call << "  sqhls::VectorVectorActivate<" << u.channels << ", " << k2 << ", " << pe << ", " << simd;
+        if (b.kind == BlockKind::VVAU)
+          call << "  sqhls::VectorVectorActivate<" << b.channels << ", " << b.k2() << ", " << b.pe << ", " << b.simd;
         else
-          call << "  sqhls::MatrixVectorActivate<" << u.mw() << ", " << u.mh() << ", " << simd << ", " << pe;
-        call << ", " << pixels << "ull, " << element_args(in.type) << ", " << wbits << ", " << (bipolar ? "true" : "false")
-             << ", " << (fu.folding.dsp ? "true" : "false") << ", " << acc_bits << ", " << out_type.bits << ", " << levels
-             << ", " << mt.mt.thresholds.out_offset << ">(in, out, weights, thresholds, increasing, " << quoted(u.name)
-             << ");\n";
-        UnitMemories mem;
-        mem.weight_words = &words;
-        mem.weight_width = lanes * wbits;
-        mem.tiles = nf * sf;
-        mem.block_ram = fu.folding.block_ram;
-        mem.thresholds_block_ram = fu.folding.thresholds_block_ram;
-        mem.thresholds = &mt.mt.thresholds;
-        add_unit(id, comment.str(), in, out, pe, mem, call.str());
+          call << "  sqhls::MatrixVectorActivate<" << b.mw() << ", " << b.out_channels << ", " << b.simd << ", " << b.pe;
+        call << ", " << b.pixels << "ull, " << element_args(stream(b.inputs[0])) << ", " << b.weight_bits << ", "
+             << (b.bipolar ? "true" : "false") << ", " << (b.dsp ? "true" : "false") << ", " << b.acc_bits << ", "
+             << b.out_bits << ", " << b.memories.levels << ", " << b.out_offset
+             << ">(in, out, weights, thresholds, increasing, " << quoted(b.name) << ");\n";
+        add_unit(b, call.str());
         return;
       }
-      case UnitKind::Thresholding: {
-        const Node& mt = node_named(g_, u.name);
-        const Stream in = take(u.inputs[0], u.name, pe);
-        const int levels = static_cast<int>(mt.mt.thresholds.thresholds.at(0).size());
-        produce(u, id, pe, 1);
+      case BlockKind::Thresholding: {
+        if (stream(b.outputs[0]).var == "s_out") note_width(axi_width(stream(b.outputs[0]).width()), "the top's output stream");
         std::ostringstream call;
-        call << "  sqhls::Thresholding<" << u.channels << ", " << pe << ", " << u.ifm_h * u.ifm_w << "ull, "
-             << element_args(in.type) << ", " << out_type.bits << ", " << levels << ", " << mt.mt.thresholds.out_offset
-             << ">(in, out, thresholds, increasing, " << quoted(u.name) << ");\n";
-        UnitMemories mem;
-        mem.thresholds = &mt.mt.thresholds;
-        mem.thresholds_block_ram = fu.folding.thresholds_block_ram;
-        add_unit(id, u.name + ": Thresholding PE " + std::to_string(pe), in, outputs_[u.name][0], pe, mem, call.str());
+        call << "  sqhls::Thresholding<" << b.channels << ", " << b.pe << ", " << b.pixels << "ull, "
+             << element_args(stream(b.inputs[0])) << ", " << b.out_bits << ", " << b.memories.levels << ", " << b.out_offset
+             << ">(in, out, thresholds, increasing, " << quoted(b.name) << ");\n";
+        add_unit(b, call.str());
         return;
       }
-      case UnitKind::AddStreams: {
-        const Stream a = take(u.inputs[0], u.name, pe);
-        const Stream b = take(u.inputs[1], u.name, pe);
-        produce(u, id, pe, 1);
-        body_ << "  sqhls::AddStreams<" << pe << ", " << element_args(a.type) << ", " << element_args(b.type) << ", "
-              << out_type.bits << ", " << a.words() << "ull>(" << a.var << ", " << b.var << ", "
-              << outputs_[u.name][0].var << ", " << quoted(u.name) << ");\n";
+      case BlockKind::AddStreams: {
+        const DesignStream& a = stream(b.inputs[0]);
+        const DesignStream& c = stream(b.inputs[1]);
+        if (stream(b.outputs[0]).var == "s_out") note_width(axi_width(stream(b.outputs[0]).width()), "the top's output stream");
+        body_ << "  sqhls::AddStreams<" << b.pe << ", " << element_args(a) << ", " << element_args(c) << ", " << b.out_bits
+              << ", " << a.words() << "ull>(" << a.var << ", " << c.var << ", " << var(b.outputs[0]) << ", "
+              << quoted(b.name) << ");\n";
         return;
       }
-      case UnitKind::DuplicateStreams: {
-        const Stream in = take(u.inputs[0], u.name, pe);
-        produce(u, id, pe, 2);
-        body_ << "  sqhls::DuplicateStreams<" << in.width() << ", " << in.words() << "ull>(" << in.var << ", "
-              << outputs_[u.name][0].var << ", " << outputs_[u.name][1].var << ", " << quoted(u.name) << ");\n";
+      case BlockKind::DuplicateStreams: {
+        const DesignStream& s = stream(b.inputs[0]);
+        body_ << "  sqhls::DuplicateStreams<" << s.width() << ", " << s.words() << "ull>(" << s.var << ", "
+              << var(b.outputs[0]) << ", " << var(b.outputs[1]) << ", " << quoted(b.name) << ");\n";
         return;
       }
     }
   }
 
-  const ExportGraph& g_;
-  const FoldingPlan& plan_;
-  std::map<std::pair<std::string, std::string>, int64_t> depth_;
-  std::map<std::string, std::vector<std::string>> readers_;  // unit -> its readers, in order
-  std::map<std::string, std::vector<Stream>> outputs_;
-  std::map<std::string, int> taken_;
-  Stream input_, output_;
-  std::vector<std::string> converters_;
+  const DataflowDesign& d_;
   int64_t widest_ = 0;
   std::string widest_what_;
   std::ostringstream decl_, body_, includes_;
@@ -557,7 +383,8 @@ std::map<std::string, std::string> generate_hls(const ExportGraph& g, const Fold
                            {"target_fps", plan.target_fps},
                            {"estimated_cycles_per_frame", plan.cycles_per_frame},
                            {"bottleneck", plan.bottleneck}};
-  PipelineWriter(g, plan, fifos).write(files, design);
+  const DataflowDesign d = build_dataflow_design(g, plan, fifos);
+  PipelineWriter(d).write(files, design);
   files["design.json"] = design.dump(2) + "\n";
   files["run_hls.tcl"] = vitis_tcl(plan);
   return files;

@@ -1,5 +1,5 @@
-// HLS C++ generation: the folded dataflow pipeline as finn-hlslib-style C++, one call
-// per unit in a DATAFLOW top function, streams between them:
+// HLS C++ generation: the dataflow design (dataflow/design.h) as finn-hlslib-style C++,
+// one call per block in a DATAFLOW top function, streams between them:
 //   ConvolutionInputGenerator  before an MVAU / VVAU with a window (k > 1 or stride > 1)
 //   MatrixVectorActivate       MVAU at its PE / SIMD, thresholds fused
 //   VectorVectorActivate       VVAU (depthwise) at its PE / SIMD
@@ -22,8 +22,7 @@
 #include <vector>
 
 #include "export/graph.h"
-#include "export/hls/fifo_sim.h"
-#include "export/hls/folding.h"
+#include "export/dataflow/design.h"
 
 namespace sq {
 

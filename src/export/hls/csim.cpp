@@ -8,11 +8,13 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "export/code_files.h"
 #include "export/export_split.h"
 #include "export/int_graph_engine.h"
 #include "export/int_format.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/shell.h"
 
 namespace sq {
 
@@ -20,34 +22,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string shell_quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-void run_or_fail(const std::string& command, const std::string& log, const std::string& what) {
-  const int rc = std::system((command + " >> " + shell_quote(log) + " 2>&1").c_str());
-  SQ_CHECK(rc == 0, what << " failed (exit status " << rc << "); see " << log);
-}
-
-void write_codes(const std::string& path, const std::vector<int32_t>& codes) {
-  std::ofstream f(path, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(codes.data()), static_cast<std::streamsize>(codes.size() * sizeof(int32_t)));
-  SQ_CHECK(f.good(), "csim: cannot write '" << path << "'");
-}
-
-std::vector<int32_t> read_codes(const std::string& path, size_t count) {
-  std::vector<int32_t> codes(count);
-  std::ifstream f(path, std::ios::binary);
-  f.read(reinterpret_cast<char*>(codes.data()), static_cast<std::streamsize>(count * sizeof(int32_t)));
-  SQ_CHECK(f.gcount() == static_cast<std::streamsize>(count * sizeof(int32_t)),
-           "csim: '" << path << "' holds fewer than the " << count << " output codes expected");
-  return codes;
 }
 
 }  // namespace
@@ -60,9 +36,9 @@ std::string build_csim(const std::string& hls_dir, const std::string& build_dir,
   const std::string exe = join_path(build_dir, "csim");
   const auto before = file_exists(exe) ? fs::last_write_time(exe) : fs::file_time_type::min();
   if (!file_exists(join_path(build_dir, "CMakeCache.txt")))
-    run_or_fail("cmake -S " + shell_quote(hls_dir) + " -B " + shell_quote(build_dir) + " -DCMAKE_BUILD_TYPE=Release", log,
+    run_logged("cmake -S " + shell_quote(hls_dir) + " -B " + shell_quote(build_dir) + " -DCMAKE_BUILD_TYPE=Release", log,
                 "csim: configuring '" + hls_dir + "' with cmake");
-  run_or_fail("cmake --build " + shell_quote(build_dir) + " -j " + std::to_string(std::max(1, jobs)), log,
+  run_logged("cmake --build " + shell_quote(build_dir) + " -j " + std::to_string(std::max(1, jobs)), log,
               "csim: building '" + hls_dir + "'");
   SQ_CHECK(file_exists(exe), "csim: the build of '" << hls_dir << "' made no '" << exe << "'; see " << log);
   if (rebuilt) *rebuilt = fs::last_write_time(exe) != before;
@@ -86,15 +62,7 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
   r.executable = build_csim(hls_dir, build_dir, o.jobs, &r.rebuilt);
   r.build_seconds = seconds_since(t0);
 
-  const auto& shape = engine.graph().value(engine.graph().input).shape;
-  const size_t in_size = static_cast<size_t>(shape[0] * shape[1] * shape[2]);
-  std::vector<int32_t> input;
-  for (size_t i = 0; i < images.size(); ++i) {
-    SQ_CHECK(images[i].size() == in_size, "csim: image " << i << " has " << images[i].size() << " pixels, the export takes "
-                                                          << shape[0] << "x" << shape[1] << "x" << shape[2]);
-    const auto codes = engine.quantize_input(images[i].data());
-    input.insert(input.end(), codes.begin(), codes.end());
-  }
+  const std::vector<int32_t> input = input_codes(engine, images, "csim");
   const std::string run_dir = join_path(build_dir, "run");
   fs::create_directories(run_dir);
   const std::string in_path = join_path(run_dir, "input.bin"), out_path = join_path(run_dir, "output.bin");
@@ -113,23 +81,11 @@ CsimReport run_csim(const CsimOptions& o, const std::vector<std::vector<float>>&
   const size_t out_size = static_cast<size_t>(out.shape[0] * out.shape[1] * out.shape[2]);
   r.output_codes = read_codes(out_path, out_size * images.size());
   r.output_shape = out.shape;
-  const std::vector<int32_t>& simulated = r.output_codes;
   r.images = static_cast<int>(images.size());
-  for (size_t i = 0; i < images.size(); ++i) {
-    const std::vector<int32_t> expected = engine.run(images[i].data());
-    for (size_t j = 0; j < out_size; ++j) {
-      ++r.codes;
-      const int32_t got = simulated[i * out_size + j];
-      if (got == expected[j]) continue;
-      if (++r.mismatches <= 5) {
-        const int64_t plane = out.shape[1] * out.shape[2];
-        std::ostringstream m;
-        m << "image " << i << " '" << out.name << "' channel " << j / plane << " (y " << (j % plane) / out.shape[2] << ", x "
-          << j % out.shape[2] << "): engine " << expected[j] << ", csim " << got;
-        r.first_mismatches.push_back(m.str());
-      }
-    }
-  }
+  const CodeComparison c = compare_with_engine(engine, images, r.output_codes, "csim");
+  r.codes = c.codes;
+  r.mismatches = c.mismatches;
+  r.first_mismatches = c.first_mismatches;
 
   const nlohmann::json cycles = read_json_file(cycles_path).at("cycles_per_frame");
   auto counted = [&](const std::string& counter) {

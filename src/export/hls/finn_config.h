@@ -28,8 +28,8 @@
 #include <string>
 #include <vector>
 
-#include "export/hls/fifo_sim.h"
-#include "export/hls/folding.h"
+#include "export/dataflow/fifo_sim.h"
+#include "export/dataflow/folding.h"
 
 namespace sq {
 

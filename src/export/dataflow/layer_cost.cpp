@@ -1,8 +1,8 @@
-#include "export/hls/layer_cost.h"
+#include "export/dataflow/layer_cost.h"
 
 #include <cmath>
 
-#include "export/hls/folding.h"
+#include "export/dataflow/folding.h"
 #include "util/error.h"
 
 #include <memory>

@@ -1,4 +1,4 @@
-#include "export/hls/units.h"
+#include "export/dataflow/units.h"
 
 #include <map>
 

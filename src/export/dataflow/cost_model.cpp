@@ -1,4 +1,4 @@
-#include "export/hls/cost_model.h"
+#include "export/dataflow/cost_model.h"
 
 #include <cmath>
 #include <cstdlib>

@@ -34,7 +34,7 @@
 #include <cstdint>
 #include <string>
 
-#include "export/hls/units.h"
+#include "export/dataflow/units.h"
 
 namespace sq {
 

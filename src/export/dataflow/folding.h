@@ -23,8 +23,8 @@
 #include <string>
 #include <vector>
 
-#include "export/hls/cost_model.h"
-#include "export/hls/units.h"
+#include "export/dataflow/cost_model.h"
+#include "export/dataflow/units.h"
 
 namespace sq {
 

@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "export/hls/folding.h"
+#include "export/dataflow/folding.h"
 
 namespace sq {
 

@@ -10,7 +10,7 @@
 
 #include <vector>
 
-#include "export/hls/cost_model.h"
+#include "export/dataflow/cost_model.h"
 #include "models/layer_table.h"
 #include "sensitivity/allocate.h"
 

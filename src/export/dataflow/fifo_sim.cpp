@@ -1,4 +1,4 @@
-#include "export/hls/fifo_sim.h"
+#include "export/dataflow/fifo_sim.h"
 
 #include "export/hls/finn_config.h"
 

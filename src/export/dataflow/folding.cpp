@@ -1,4 +1,4 @@
-#include "export/hls/folding.h"
+#include "export/dataflow/folding.h"
 
 #include <algorithm>
 #include <array>
@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/hls/fifo_sim.h"
+#include "export/dataflow/fifo_sim.h"
 #include "util/error.h"
 
 namespace sq {

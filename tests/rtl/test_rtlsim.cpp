@@ -1,0 +1,349 @@
+// The RTL backend (export/rtl/codegen.h, rtlsim.h): the generated Verilog passes
+// Verilator's lint and Yosys's synth_xilinx for UltraScale+; the verilated design of a
+// real model (the paper map at 64x80, folded with PE / SIMD > 1, width converters, every
+// unit kind) equals the integer engine on every output code of several frames streamed
+// back to back, also under random input bubbles and output stalls; its measured frame
+// interval is the folding's estimate; a residual bypass FIFO cut too short loses
+// throughput or deadlocks, named; FIFO sizing by RTL simulation; a stale or missing
+// rtl/ is a named error.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <unistd.h>
+
+#include <cstdlib>
+#include <map>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "export/dataflow/fifo_sim.h"
+#include "export/dataflow/folding.h"
+#include "export/from_model.h"
+#include "export/int_graph_engine.h"
+#include "export/int_format.h"
+#include "export/passes.h"
+#include "export/rtl/codegen.h"
+#include "export/rtl/rtlsim.h"
+#include "export/rtl/synth.h"
+#include "support/quant_models.h"
+#include "support/test_support.h"
+#include "util/checksum.h"
+#include "util/fs.h"
+#include "util/shell.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+using namespace sq::test;
+
+struct Design {
+  std::string dir;
+  sq::ExportGraph graph;
+  sq::FoldingPlan plan;
+  sq::FifoSimulation fifos;
+};
+
+void write_rtl(const Design& d) {
+  const std::string fingerprint = sq::fnv1a_hex(sq::read_text_file(d.dir + "/int/graph.json"));
+  for (const auto& [path, text] : sq::generate_rtl(d.graph, d.plan, d.fifos, fingerprint)) {
+    const std::string file = d.dir + "/rtl/" + path;
+    fs::create_directories(fs::path(file).parent_path());
+    sq::write_file_atomic(file, text);
+  }
+}
+
+// int/ and rtl/ of the paper map at 64x80, folded for `fps` at 187.5 MHz; with
+// `slow_unit`, the first 1x1 convolution (no sliding window) refolded to PE = SIMD = 1,
+// so that the design has one unit far slower than the rest. Made once per directory
+// name: the verilated build under rtl/build is reused by the tests after it.
+const Design& design(const std::string& name, double fps, bool slow_unit = false) {
+  static std::map<std::string, Design> made;
+  auto it = made.find(name);
+  if (it != made.end()) return it->second;
+  const auto c = small_config();
+  auto m = trained_like("paper", c);
+  Design d;
+  // One directory per process (ctest runs each test in a process of its own, two at a
+  // time); the verilated builds are shared (options()).
+  d.dir = (fs::temp_directory_path() / (name + "_" + std::to_string(::getpid()))).string();
+  fs::remove_all(d.dir);
+  d.graph = sq::streamline(sq::build_export_graph(*m));
+  d.plan = sq::solve_folding(sq::dataflow_units(d.graph), fps, 187.5, sq::board_by_name("zcu104"));
+  if (slow_unit) {
+    for (sq::FoldedUnit& fu : d.plan.units) {
+      if (fu.unit.kind != sq::UnitKind::MVAU || fu.unit.sliding_window()) continue;
+      fu.folding.pe = fu.folding.simd = 1;
+      fu.cycles = sq::unit_cycles(fu.unit, fu.folding);
+      EXPECT_GT(fu.cycles, 2 * d.plan.cycles_per_frame) << fu.unit.name;
+      d.plan.cycles_per_frame = fu.cycles;
+      d.plan.bottleneck = fu.unit.name;
+      break;
+    }
+  }
+  d.fifos = sq::simulate_fifos(d.plan);
+  fs::create_directories(d.dir + "/int");
+  sq::write_int_graph(d.graph, d.dir + "/int");
+  write_rtl(d);
+  return made.emplace(name, std::move(d)).first->second;
+}
+
+std::vector<std::vector<float>> images_of(int n, uint64_t seed) {
+  const auto c = small_config();
+  const torch::Tensor x = blob_images(n, c, seed).contiguous();
+  std::vector<std::vector<float>> out(n);
+  for (int i = 0; i < n; ++i) out[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
+  return out;
+}
+
+bool have(const char* tool) { return sq::program_on_path(tool); }
+
+// rtlsim of a test design, its Verilator build in a directory all test processes share:
+// the first to need a design builds it, the others wait for it and reuse it.
+sq::RtlsimOptions options(const Design& d) {
+  sq::RtlsimOptions o;
+  o.export_dir = d.dir;
+  o.build_dir = (fs::temp_directory_path() / "sq_rtl_verilated").string();
+  return o;
+}
+
+const std::string& tool_log() {
+  static const std::string path = "/tmp/sq_rtl_tool_" + std::to_string(::getpid()) + ".log";
+  return path;
+}
+int run(const std::string& cmd) { return std::system((cmd + " > " + tool_log() + " 2>&1").c_str()); }
+
+// The library and the top, unchanged: Verilator's lint with every warning on, with and
+// without the simulation monitor.
+TEST(RtlLibrary, VerilatorLintIsClean) {
+  if (!have("verilator")) GTEST_SKIP() << "verilator is not installed (scripts/setup-deps.sh installs it)";
+  const Design& d = design("sq_rtl_small", 3000);
+  const auto j = sq::read_json_file(d.dir + "/rtl/design.json");
+  std::string files;
+  for (const auto& s : j["sources"]) files += " " + sq::shell_quote(d.dir + "/rtl/" + s.get<std::string>());
+  for (const char* define : {"", " +define+SQ_MONITOR"}) {
+    const int rc = run("cd " + d.dir + "/rtl && verilator --lint-only -Wall --top-module spacequant_top" +
+                       std::string(define) + files);
+    EXPECT_EQ(rc, 0) << define << ": " << sq::read_text_file(tool_log());
+  }
+}
+
+// Yosys maps every library module, at the parameters of one of the small design's
+// blocks (its out-of-context wrapper in rtl/ooc.v), to UltraScale+ cells; synth-rtl's
+// report of one unit counts them beside the cost model.
+TEST(RtlLibrary, YosysSynthesizesEveryModuleForUltrascalePlus) {
+  if (!have("yosys")) GTEST_SKIP() << "yosys is not installed (scripts/setup-deps.sh installs it)";
+  const Design& d = design("sq_rtl_small", 3000);
+  const auto j = sq::read_json_file(d.dir + "/rtl/design.json");
+  // module -> the wrapper of its block with the smallest memories (the quickest to map)
+  std::map<std::string, std::string> wrapper;
+  std::map<std::string, uintmax_t> smallest;
+  for (const auto& b : j["blocks"]) {
+    if (!b.contains("ooc_module")) continue;
+    uintmax_t bytes = 0;
+    for (const auto& m : b["memory_files"]) bytes += fs::file_size(d.dir + "/rtl/" + m.get<std::string>());
+    const std::string module = b["module"];
+    if (!smallest.count(module) || bytes < smallest[module]) smallest[module] = bytes, wrapper[module] = b["ooc_module"];
+  }
+  wrapper["sq_fifo"] = j["fifos"][0]["ooc_module"];
+  EXPECT_GE(wrapper.size(), 7u);  // sliding window, mvau, thresholding, add, duplicate, converter, fifo
+  std::string lib;
+  for (const auto& s : j["sources"])
+    if (s != "spacequant_top.v") lib += " " + s.get<std::string>();
+  for (const auto& [module, top] : wrapper) {
+    const std::string stat = d.dir + "/rtl/yosys_" + module + ".txt";
+    const std::string script = "read_verilog -defer" + lib + " ooc.v; hierarchy -top " + top +
+                               "; synth_xilinx -family xcup -noiopad; tee -q -o " + stat + " stat";
+    ASSERT_EQ(run("cd " + d.dir + "/rtl && yosys -q -p " + sq::shell_quote(script)), 0)
+        << module << ": " << sq::read_text_file(tool_log());
+    const sq::XilinxCells c = sq::parse_yosys_stat(sq::read_text_file(stat));
+    EXPECT_GT(c.luts(), 0) << module << "\n" << sq::read_text_file(stat);
+    EXPECT_GT(c.ff, 0) << module;
+  }
+  // One unit (a Thresholding, the smallest kind) through synth-rtl: its cells beside the
+  // cost model's estimate.
+  std::string mvau;
+  for (const auto& u : j["units"])
+    if (u["kind"] == "Thresholding" && mvau.empty()) mvau = u["name"];
+  sq::SynthOptions o;
+  o.export_dir = d.dir;
+  o.units = {mvau};
+  const sq::SynthReport r = sq::synth_rtl(o);
+  ASSERT_EQ(r.groups.size(), 1u);
+  EXPECT_GT(r.total.luts(), 0);
+  EXPECT_GT(r.est_lut, 0);
+  EXPECT_NE(sq::synth_report_markdown(r).find(mvau), std::string::npos);
+  const sq::SynthReport again = sq::synth_rtl(o);  // cached
+  EXPECT_EQ(again.runs, 0);
+  EXPECT_EQ(again.total.luts(), r.total.luts());
+}
+
+// Yosys's stat, read: LUTs, LUTRAM as the LUTs it occupies, SRLs, flip-flops, block RAM.
+TEST(RtlLibrary, YosysStatIsCountedInResources) {
+  const sq::XilinxCells c = sq::parse_yosys_stat(
+      "=== design ===\n\n   Number of wires: 9\n   Number of cells:                 12\n"
+      "     CARRY8                          2\n     FDRE                           35\n     LUT2                            6\n"
+      "     LUT6                           51\n     RAM32M16                        2\n     RAM64X1D                        3\n"
+      "     RAMB18E2                        1\n     RAMB36E2                        2\n     SRLC32E                         4\n"
+      "     DSP48E2                         5\n\n");
+  EXPECT_EQ(c.lut_logic, 57);
+  EXPECT_EQ(c.lutram, 2 * 8 + 3 * 2);
+  EXPECT_EQ(c.srl, 4);
+  EXPECT_EQ(c.luts(), 57 + 22 + 4);
+  EXPECT_EQ(c.ff, 35);
+  EXPECT_EQ(c.carry, 2);
+  EXPECT_EQ(c.bram18, 1 + 2 * 2);
+  EXPECT_EQ(c.dsp, 5);
+}
+
+// The whole design, bit for bit, frames back to back; then under random bubbles and stalls.
+TEST(Rtlsim, SmallDesignEqualsTheIntegerEngineAndTheFoldingsInterval) {
+  if (!have("verilator")) GTEST_SKIP() << "verilator is not installed";
+  const Design& d = design("sq_rtl_small", 3000);
+  const auto j = sq::read_json_file(d.dir + "/rtl/design.json");
+  std::set<std::string> kinds;
+  int converters = 0;
+  for (const auto& b : j["blocks"]) {
+    kinds.insert(b["kind"].get<std::string>());
+    converters += b["kind"] == "StreamingDataWidthConverter";
+  }
+  for (const char* k : {"ConvolutionInputGenerator", "MatrixVectorActivate", "VectorVectorActivate", "Thresholding",
+                        "AddStreams", "DuplicateStreams", "StreamingDataWidthConverter"})
+    EXPECT_TRUE(kinds.count(k)) << "the small design has no " << k;
+  EXPECT_GT(converters, 0);
+
+  const auto images = images_of(3, 31);
+  sq::RtlsimOptions o = options(d);
+  const sq::RtlsimReport r = sq::run_rtlsim(o, images);
+  ASSERT_FALSE(r.deadlock) << r.deadlock_detail;
+  EXPECT_TRUE(r.bit_exact()) << sq::rtlsim_report_text(r);
+  const auto& out = d.graph.value(d.graph.output).shape;
+  EXPECT_EQ(r.codes, 3 * out[0] * out[1] * out[2]);
+  // Not a constant model: the engine's codes spread over many values.
+  const sq::IntGraphEngine engine(sq::read_int_graph(d.dir + "/int"));
+  std::set<int32_t> distinct;
+  for (const auto& im : images)
+    for (int32_t v : engine.run(im.data())) distinct.insert(v);
+  EXPECT_GE(distinct.size(), 8u);
+  // Folded for 3000 FPS, a dozen units sit at the frame budget, so any wait anywhere
+  // shows: the measured interval is the estimate (it was 4% above before the sliding
+  // windows ran frames back to back and the converters in front of MVAUs held a vector:
+  // docs/rtl.md).
+  EXPECT_NEAR(static_cast<double>(r.interval_cycles), static_cast<double>(d.plan.cycles_per_frame),
+              0.02 * d.plan.cycles_per_frame)
+      << sq::rtlsim_report_text(r);
+  EXPECT_GT(r.latency_cycles, r.interval_cycles);
+  for (const auto& f : r.fifos) EXPECT_LE(f.max_occupancy, f.depth) << f.stream;
+
+  o.backpressure = 0.3;
+  o.bubbles = 0.3;
+  o.seed = 5;
+  const sq::RtlsimReport s = sq::run_rtlsim(o, images);
+  EXPECT_FALSE(s.rebuilt);  // one build serves every run
+  EXPECT_TRUE(s.bit_exact()) << sq::rtlsim_report_text(s);
+  int64_t stalled = 0;
+  for (const auto& b : s.blocks) stalled += b.stall_out;
+  EXPECT_GT(stalled, 0);  // the output stalls reached the units
+}
+
+// Where one unit is far slower than the rest, the measured frame interval is its cycles.
+TEST(Rtlsim, TheIntervalIsTheKnownBottlenecksCycles) {
+  if (!have("verilator")) GTEST_SKIP() << "verilator is not installed";
+  const Design& d = design("sq_rtl_slow", 3000, true);
+  sq::RtlsimOptions o = options(d);
+  const sq::RtlsimReport r = sq::run_rtlsim(o, images_of(3, 35));
+  ASSERT_TRUE(r.bit_exact()) << sq::rtlsim_report_text(r);
+  EXPECT_NEAR(static_cast<double>(r.interval_cycles), static_cast<double>(d.plan.cycles_per_frame),
+              0.02 * d.plan.cycles_per_frame)
+      << d.plan.bottleneck << "\n" << sq::rtlsim_report_text(r);
+}
+
+// The paper's failure mode: a residual block's bypass FIFO (DuplicateStreams -> AddStreams)
+// cut to 2 words makes the block's duplicate wait on the add, which waits on the
+// convolutions: the frame rate falls or the design deadlocks, and rtlsim names it.
+TEST(Rtlsim, AShallowResidualBypassFifoIsDetected) {
+  if (!have("verilator")) GTEST_SKIP() << "verilator is not installed";
+  const Design& d = design("sq_rtl_small", 3000);
+  const auto j = sq::read_json_file(d.dir + "/rtl/design.json");
+  std::string bypass;
+  int64_t exported = 0;
+  for (const auto& f : j["fifos"]) {  // the deepest FIFO from a DuplicateStreams straight to an AddStreams
+    const std::string from = f["from"], to = f["to"];
+    bool dup = false, add = false;
+    for (const auto& b : j["blocks"]) {
+      if (b["name"] == from && b["kind"] == "DuplicateStreams") dup = true;
+      if (b["name"] == to && b["kind"] == "AddStreams") add = true;
+    }
+    if (dup && add && f["depth"].get<int64_t>() > exported) bypass = f["stream"], exported = f["depth"];
+  }
+  ASSERT_FALSE(bypass.empty()) << "no DuplicateStreams -> AddStreams FIFO";
+  ASSERT_GT(exported, 4) << bypass;
+  const auto images = images_of(3, 32);
+  sq::RtlsimOptions o = options(d);
+  const sq::RtlsimReport good = sq::run_rtlsim(o, images);
+  ASSERT_TRUE(good.bit_exact()) << sq::rtlsim_report_text(good);
+  o.fifo_depths = bypass + "=2";
+  o.stall_limit = 20000;
+  const sq::RtlsimReport cut = sq::run_rtlsim(o, images);
+  if (cut.deadlock) {
+    // Named: the state at the deadlock, the cut FIFO full among the full ones.
+    EXPECT_NE(cut.deadlock_detail.find("deadlock"), std::string::npos);
+    EXPECT_NE(cut.deadlock_detail.find("full FIFOs"), std::string::npos) << cut.deadlock_detail;
+    bool cut_full = false;
+    for (const auto& f : cut.fifos)
+      if (f.stream == bypass) cut_full = f.final_occupancy == 2;
+    EXPECT_TRUE(cut_full) << bypass << ": " << cut.deadlock_detail;
+  } else {
+    EXPECT_TRUE(cut.bit_exact()) << sq::rtlsim_report_text(cut);
+    EXPECT_GT(cut.interval_cycles, 1.05 * good.interval_cycles) << "cutting " << bypass << " from " << exported;
+  }
+}
+
+// FIFO sizing by RTL simulation: every FIFO a frame deep, the highest occupancies are
+// the depths; with them the design still reaches the folding's interval.
+TEST(Rtlsim, FifoDepthsFromRtlSimulationKeepTheFrameRate) {
+  if (!have("verilator")) GTEST_SKIP() << "verilator is not installed";
+  const Design& d = design("sq_rtl_small", 3000);
+  const auto images = images_of(3, 33);
+  sq::RtlsimOptions o = options(d);
+  o.size_fifos = true;
+  const sq::RtlsimReport sizing = sq::run_rtlsim(o, images);
+  ASSERT_TRUE(sizing.bit_exact()) << sq::rtlsim_report_text(sizing);
+  const nlohmann::json depths = sq::rtl_fifo_depths(sizing);
+  ASSERT_EQ(depths.size(), sizing.fifos.size());
+  int64_t deeper = 0;
+  for (const auto& f : sizing.fifos) deeper += f.max_occupancy > 2;
+  EXPECT_GT(deeper, 0);
+  const std::string file = d.dir + "/rtl/fifo_depths_rtlsim.json";
+  sq::write_json_atomic(file, depths);
+  o.size_fifos = false;
+  o.fifo_depths = file;
+  const sq::RtlsimReport sized = sq::run_rtlsim(o, images);
+  ASSERT_TRUE(sized.bit_exact()) << sq::rtlsim_report_text(sized);
+  EXPECT_LE(sized.interval_cycles, 1.02 * sizing.interval_cycles);
+}
+
+TEST(Rtlsim, StaleMissingAndBadInputAreNamedErrors) {
+  const Design& d = design("sq_rtl_errors", 3000);
+  const auto images = images_of(1, 34);
+  sq::RtlsimOptions o = options(d);
+  o.fifo_depths = "no_such_stream=4";
+  EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("no_such_stream"), std::string::npos);
+  o.fifo_depths = "s_x=four";
+  EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("STREAM=DEPTH"), std::string::npos);
+  o.fifo_depths = "exported";
+  o.backpressure = 1.0;
+  EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("--backpressure"), std::string::npos);
+  o.backpressure = 0;
+  // The integer graph changed after rtl/ was generated.
+  const std::string graph = d.dir + "/int/graph.json";
+  const std::string text = sq::read_text_file(graph);
+  sq::write_file_atomic(graph, text + " ");
+  EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("stale"), std::string::npos);
+  sq::write_file_atomic(graph, text);
+  fs::remove(d.dir + "/rtl/design.json");
+  EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("export with --format rtl"), std::string::npos);
+}
+
+}  // namespace
