@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -54,14 +55,22 @@ ExportResult export_checkpoint(const ExportOptions& o) {
   const Board board = board_by_name(o.board);  // bad names fail before anything is written
   StagedDir dir(o.out, o.force, "export directory");
   nlohmann::json formats = nlohmann::json::array();
-  // csim checks the HLS project against the integer graph: hls brings int along.
   std::vector<ExportFormat> wanted = o.formats;
   const auto has = [&](ExportFormat f) { return std::find(wanted.begin(), wanted.end(), f) != wanted.end(); };
   // csim and rtlsim check the designs against the integer graph: hls and rtl bring int
   // along, written first (rtl/design.json records its fingerprint).
   if ((has(ExportFormat::Hls) || has(ExportFormat::Rtl)) && !has(ExportFormat::Int)) wanted.push_back(ExportFormat::Int);
   std::stable_partition(wanted.begin(), wanted.end(), [](ExportFormat f) { return f == ExportFormat::Int; });
-  // hls and finn share one folding and FIFO simulation.
+  // A generator's files under DIR/sub, and the folding report beside them.
+  auto write_files = [&](const std::string& sub, const std::map<std::string, std::string>& files) {
+    for (const auto& [path, text] : files) {
+      const std::string file = join_path(sub, path);
+      std::filesystem::create_directories(std::filesystem::path(file).parent_path());
+      write_file_atomic(file, text);
+    }
+    write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
+  };
+  // hls, rtl and finn share one folding and FIFO simulation.
   auto fold = [&]() {
     if (!result.folding) {
       result.folding = solve_folding(dataflow_units(result.graph), o.target_fps, o.clock_mhz, board, o.max_utilization);
@@ -93,12 +102,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       fold();
       const std::string sub = join_path(dir.path(), "rtl");
       const std::string fingerprint = fnv1a_hex(read_text_file(join_path(dir.path(), "int/graph.json")));
-      for (const auto& [path, text] : generate_rtl(result.graph, *result.folding, *result.fifos, fingerprint)) {
-        const std::string file = join_path(sub, path);
-        std::filesystem::create_directories(std::filesystem::path(file).parent_path());
-        write_file_atomic(file, text);
-      }
-      write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
+      write_files(sub, generate_rtl(result.graph, *result.folding, *result.fifos, fingerprint));
       result.files.push_back("rtl/spacequant_top.v");
       result.files.push_back("rtl/design.json");
       formats.push_back("rtl");
@@ -109,14 +113,9 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       nlohmann::json config = folding_config_json(*result.folding);
       add_fifo_depths(config, *result.fifos, *result.folding);
       write_json_atomic(join_path(sub, "folding.json"), config);
-      write_file_atomic(join_path(sub, "folding.md"), folding_report(*result.folding) + "\n" + fifo_report(*result.fifos));
       result.files.push_back("hls/folding.json");
       result.files.push_back("hls/folding.md");
-      for (const auto& [path, text] : generate_hls(result.graph, *result.folding, *result.fifos)) {
-        const std::string file = join_path(sub, path);
-        std::filesystem::create_directories(std::filesystem::path(file).parent_path());
-        write_file_atomic(file, text);
-      }
+      write_files(sub, generate_hls(result.graph, *result.folding, *result.fifos));
       result.files.push_back("hls/top.cpp");
       formats.push_back("hls");
     }
