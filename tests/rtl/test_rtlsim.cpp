@@ -336,6 +336,12 @@ TEST(Rtlsim, StaleMissingAndBadInputAreNamedErrors) {
   o.backpressure = 1.0;
   EXPECT_NE(error_of([&] { sq::run_rtlsim(o, images); }).find("--backpressure"), std::string::npos);
   o.backpressure = 0;
+  if (have("yosys")) {
+    sq::SynthOptions so;
+    so.export_dir = d.dir;
+    so.units = {"no_such_unit"};
+    EXPECT_NE(error_of([&] { sq::synth_rtl(so); }).find("no_such_unit"), std::string::npos);
+  }
   // The integer graph changed after rtl/ was generated.
   const std::string graph = d.dir + "/int/graph.json";
   const std::string text = sq::read_text_file(graph);
