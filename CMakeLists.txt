@@ -88,16 +88,20 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/fake_quant.cpp PROPE
                             COMPILE_OPTIONS -fno-trapping-math SKIP_PRECOMPILE_HEADERS ON)
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/requantizer.cpp PROPERTIES
                             COMPILE_OPTIONS -ffp-contract=off SKIP_PRECOMPILE_HEADERS ON)
+include(${PROJECT_SOURCE_DIR}/cmake/precompiled_torch.cmake)
+sq_precompile_torch_only_where_used(${SPACEQUANT_SOURCES})
 add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP} ${RTL_LIBRARY_CPP})
 target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(spacequant PUBLIC ${ALLOCATOR_LIBS} ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
                       nlohmann_json::nlohmann_json Threads::Threads onnx_proto ${CMAKE_DL_LIBS})
 target_include_directories(spacequant PUBLIC ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
 target_compile_options(spacequant PUBLIC -Wall -Wno-unused-parameter)
-# libtorch headers dominate compile time: precompile them once.
+# libtorch headers dominate compile time: precompile them once (for the sources that
+# include them: cmake/precompiled_torch.cmake).
 target_precompile_headers(spacequant PRIVATE <torch/torch.h>)
 
 file(GLOB CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tools/*.cpp)
+sq_precompile_torch_only_where_used(${CLI_SOURCES})
 add_executable(spacequant_cli ${CLI_SOURCES})
 set_target_properties(spacequant_cli PROPERTIES OUTPUT_NAME spacequant
                       RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
@@ -106,7 +110,9 @@ target_precompile_headers(spacequant_cli REUSE_FROM spacequant)
 
 # The parsers of outside input behind one entry point: the fuzz targets and the suite's
 # replay of the fuzz corpora (tests/fuzz) link it.
-add_library(spacequant_fuzz_parsers STATIC ${PROJECT_SOURCE_DIR}/fuzz/parsers.cpp ${PROJECT_SOURCE_DIR}/fuzz/fuzz_input.cpp)
+set(FUZZ_PARSER_SOURCES ${PROJECT_SOURCE_DIR}/fuzz/parsers.cpp ${PROJECT_SOURCE_DIR}/fuzz/fuzz_input.cpp)
+sq_precompile_torch_only_where_used(${FUZZ_PARSER_SOURCES})
+add_library(spacequant_fuzz_parsers STATIC ${FUZZ_PARSER_SOURCES})
 target_include_directories(spacequant_fuzz_parsers PUBLIC ${PROJECT_SOURCE_DIR}/fuzz)
 target_link_libraries(spacequant_fuzz_parsers PUBLIC spacequant)
 target_precompile_headers(spacequant_fuzz_parsers REUSE_FROM spacequant)

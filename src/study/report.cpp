@@ -54,12 +54,22 @@ void table_one(std::ostringstream& out, const std::string& dir) {
     csim = read_json_file(join_path(dir, "csim.json"));
     rows.push_back(csim.at("metrics"));
   }
+  nlohmann::json rtlsim;
+  if (file_exists(join_path(dir, "rtlsim.json"))) rtlsim = read_json_file(join_path(dir, "rtlsim.json"));
+  // rtlsim's rows cover only the frames it simulated: the allocated model's row on the
+  // same images stands above it.
+  if (rtlsim.contains("metrics")) {
+    rows.push_back(rtlsim.at("reference_metrics"));
+    rows.push_back(rtlsim.at("metrics"));
+  }
   out << "## Table I analogue (validation split)\n\n";
   if (rows.empty()) {
     out << "(the eval stage has not run yet)\n\n";
     return;
   }
   const double float_esa = rows[0].at("esa_score");
+  // A row over fewer images (rtlsim's) is not compared with Float32's.
+  auto same_images = [&](const nlohmann::json& r) { return r.value("count", 0) == rows[0].value("count", 0); };
   const std::map<std::string, std::string> paper{{"Int8 QAT", "+3.7%"}, {"paper mixed QAT", "+39%"}};
   out << "| model | ESA score | e_q (deg) | e_t (m) | ESA vs Float32 | the paper |\n|---|---|---|---|---|---|\n";
   for (const auto& r : rows) {
@@ -68,7 +78,7 @@ void table_one(std::ostringstream& out, const std::string& dir) {
     const auto p = paper.find(name);
     out << "| " << name << " | " << fmt("%.4f", esa) << " | " << fmt("%.2f", r.at("e_q_deg").get<double>()) << " | "
         << fmt("%.3f", r.at("e_t_m").get<double>()) << " | "
-        << (name == "Float32" ? std::string("-") : fmt("%+.1f%%", 100 * (esa / float_esa - 1))) << " | "
+        << (name == "Float32" || !same_images(r) ? std::string("-") : fmt("%+.1f%%", 100 * (esa / float_esa - 1))) << " | "
         << (p == paper.end() ? "" : p->second) << " |\n";
   }
   auto esa_of = [&](const std::string& name) {
@@ -88,16 +98,20 @@ void table_one(std::ostringstream& out, const std::string& dir) {
       out << " (first: " << csim.at("first_mismatches").at(0).dump() << ")";
   }
   out << ".\n\n";
-  if (file_exists(join_path(dir, "rtlsim.json"))) {
-    const nlohmann::json rt = read_json_file(join_path(dir, "rtlsim.json"));
+  if (!rtlsim.is_null()) {
+    const nlohmann::json& rt = rtlsim;
     if (rt.contains("skipped")) {
       out << "rtlsim: skipped (" << rt.at("skipped").get<std::string>() << ").\n\n";
     } else {
       out << "rtlsim (the same design as Verilog, cycle by cycle, Verilator): " << rt.at("frames").get<int>()
           << " validation frames back to back, " << rt.at("mismatches").get<int64_t>() << " of "
-          << rt.at("codes").get<int64_t>() << " output codes differ from the integer engine"
-          << (rt.at("bit_exact").get<bool>() ? " (so its poses on those frames are the allocated row's)" : "")
-          << "; measured " << fmt("%.1f", rt.at("fps").get<double>()) << " FPS (" << rt.at("interval_cycles").get<int64_t>()
+          << rt.at("codes").get<int64_t>() << " output codes differ from the integer engine";
+      if (rt.contains("metrics")) {
+        const double sim = rt.at("metrics").at("esa_score"), ref = rt.at("reference_metrics").at("esa_score");
+        out << "; its row " << (sim == ref ? "equals" : "DIFFERS FROM") << " the allocated model's on the same frames (ESA "
+            << fmt("%.6f", sim) << " against " << fmt("%.6f", ref) << ")";
+      }
+      out << "; measured " << fmt("%.1f", rt.at("fps").get<double>()) << " FPS (" << rt.at("interval_cycles").get<int64_t>()
           << " clocks a frame) against the folding's " << fmt("%.1f", rt.at("estimated_fps").get<double>()) << " FPS ("
           << rt.at("estimated_cycles_per_frame").get<int64_t>() << " clocks, " << rt.at("estimated_bottleneck").get<std::string>()
           << "); first-frame latency " << rt.at("latency_cycles").get<int64_t>() << " clocks.";

@@ -265,18 +265,48 @@ nlohmann::json metrics_row(const std::string& name, const std::string& checkpoin
   return j;
 }
 
-// Validation metrics of a checkpoint; `backbone` replaces its backbone (integer engine, csim).
-PoseMetrics evaluate_checkpoint(const StudyConfig& c, const std::string& ckpt, const BackboneFn& backbone = {}) {
+// Validation metrics of a checkpoint; `backbone` replaces its backbone (integer engine,
+// csim, rtlsim). first_images > 0: only the split's first images, in one batch (so that
+// a simulator streams them back to back in one run).
+PoseMetrics evaluate_checkpoint(const StudyConfig& c, const std::string& ckpt, const BackboneFn& backbone = {},
+                                int first_images = 0) {
   LoadedCheckpoint loaded = load_checkpoint(ckpt);
   const Dataset ds = open_dataset(c.data);
+  std::vector<Sample> samples = samples_for_split(ds, ckpt, "val");
   LoaderOptions lo;
   lo.batch_size = c.batch;
+  if (first_images > 0) {
+    if (samples.size() > static_cast<size_t>(first_images)) samples.resize(first_images);
+    lo.batch_size = static_cast<int>(samples.size());
+  }
   lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
   lo.workers = c.workers;
-  DataLoader loader(samples_for_split(ds, ckpt, "val"), ds.camera, lo);
+  DataLoader loader(samples, ds.camera, lo);
   const torch::Device device = parse_device(c.device);
   loaded.model->to(device);
   return evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, nullptr, backbone);
+}
+
+// A simulator of the exported design: the output codes of a batch of images (each
+// [3, H, W] pixels), frames one after another; appends [C, h, w] to `shape`.
+using CodeSimulator = std::function<std::vector<int32_t>(const std::vector<std::vector<float>>&, std::vector<int64_t>*)>;
+
+// The backbone whose features are the simulated design's output codes (at the export's
+// output scale), so that the float heads give the simulator's poses.
+BackboneFn simulated_backbone(double scale, const CodeSimulator& simulate) {
+  return [scale, simulate](const torch::Tensor& images) {
+    const torch::Tensor x = images.to(torch::kCPU, torch::kFloat32).contiguous();
+    std::vector<std::vector<float>> batch(x.size(0));
+    for (int64_t i = 0; i < x.size(0); ++i) batch[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
+    std::vector<int64_t> shape{x.size(0)};
+    std::vector<int32_t> codes = simulate(batch, &shape);
+    const torch::Tensor t = torch::from_blob(codes.data(), shape, torch::kInt32);
+    return features_from_codes({t.to(torch::kFloat64), scale}, images.device());
+  };
+}
+
+double export_output_scale(const StudyPaths& p) {
+  return read_json_file(p.at("export/export.json")).at("output").at("scale");
 }
 
 void eval_stage(const StudyConfig& c, const StudyPaths& p) {
@@ -340,12 +370,8 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
   CsimOptions o;
   o.export_dir = p.at("export");
   CsimReport total;
-  const double scale = read_json_file(p.at("export/export.json")).at("output").at("scale");
-  auto backbone = [&](const torch::Tensor& images) {
-    const torch::Tensor x = images.to(torch::kCPU, torch::kFloat32).contiguous();
-    std::vector<std::vector<float>> batch(x.size(0));
-    for (int64_t i = 0; i < x.size(0); ++i) batch[i].assign(x[i].data_ptr<float>(), x[i].data_ptr<float>() + x[i].numel());
-    const CsimReport r = run_csim(o, batch);
+  auto simulate = [&](const std::vector<std::vector<float>>& batch, std::vector<int64_t>* shape) {
+    CsimReport r = run_csim(o, batch);
     total.images += r.images;
     total.codes += r.codes;
     total.mismatches += r.mismatches;
@@ -359,12 +385,10 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
     total.executable = r.executable;
     total.build_seconds += r.build_seconds;
     total.run_seconds += r.run_seconds;
-    std::vector<int64_t> shape{x.size(0)};
-    for (int64_t d : r.output_shape) shape.push_back(d);
-    const torch::Tensor codes = torch::from_blob(const_cast<int32_t*>(r.output_codes.data()), shape, torch::kInt32);
-    return features_from_codes({codes.to(torch::kFloat64), scale}, images.device());
+    shape->insert(shape->end(), r.output_shape.begin(), r.output_shape.end());
+    return std::move(r.output_codes);
   };
-  const PoseMetrics m = evaluate_checkpoint(c, p.best("allocated"), backbone);
+  const PoseMetrics m = evaluate_checkpoint(c, p.best("allocated"), simulated_backbone(export_output_scale(p), simulate));
   nlohmann::json j = csim_report_json(total);
   j["metrics"] = metrics_row("allocated, csim (HLS C++)", p.best("allocated"), "csim", m);
   write_json_atomic(p.at("csim.json"), j);
@@ -372,9 +396,10 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
               static_cast<long long>(total.codes), static_cast<long long>(total.mismatches));
 }
 
-// The same design as Verilog, cycle by cycle, on the first validation images: every
-// output code against the integer engine (so its poses are the allocated row's on
-// those images), the measured frame rate against the folding's, the FIFOs' occupancy.
+// The same design as Verilog, cycle by cycle, on the first validation images streamed
+// back to back: its output codes through the float heads give the rtlsim row, beside
+// the allocated model's row on the same images; every code is also compared with the
+// integer engine; the measured frame rate against the folding's, the FIFOs' occupancy.
 void rtlsim_stage(const StudyConfig& c, const StudyPaths& p) {
   if (c.rtlsim_images <= 0) {
     write_json_atomic(p.at("rtlsim.json"), {{"skipped", "rtlsim_images is 0"}});
@@ -384,14 +409,28 @@ void rtlsim_stage(const StudyConfig& c, const StudyPaths& p) {
   RtlsimOptions o;
   o.export_dir = p.at("export");
   o.jobs = std::max(1, c.threads);
-  const auto images = csim_images(c.data, o.export_dir, "val", c.rtlsim_images);
-  const RtlsimReport r = run_rtlsim(o, images);
-  write_json_atomic(p.at("rtlsim.json"), rtlsim_report_json(r));
-  std::printf("study rtlsim: %d frames, %lld codes, %lld differ from the integer engine; %.1f FPS measured, "
-              "%lld clocks a frame (estimated %lld)\n",
-              r.frames, static_cast<long long>(r.codes), static_cast<long long>(r.mismatches), r.fps,
-              static_cast<long long>(r.interval_cycles), static_cast<long long>(r.estimated_cycles));
-  SQ_CHECK(!r.deadlock, "study rtlsim: " << r.deadlock_detail);
+  RtlsimReport r;
+  auto simulate = [&](const std::vector<std::vector<float>>& batch, std::vector<int64_t>* shape) {
+    SQ_CHECK(r.frames == 0, "study rtlsim: the validation images came in more than one batch");
+    r = run_rtlsim(o, batch);
+    if (r.deadlock) write_json_atomic(p.at("rtlsim.json"), rtlsim_report_json(r));
+    SQ_CHECK(!r.deadlock, "study rtlsim: " << r.deadlock_detail);
+    shape->insert(shape->end(), r.output_shape.begin(), r.output_shape.end());
+    return r.output_codes;
+  };
+  const std::string ckpt = p.best("allocated");
+  const PoseMetrics m = evaluate_checkpoint(c, ckpt, simulated_backbone(export_output_scale(p), simulate), c.rtlsim_images);
+  const PoseMetrics reference = evaluate_checkpoint(c, ckpt, {}, c.rtlsim_images);
+  const std::string images = "first " + std::to_string(r.frames) + " val images";
+  nlohmann::json j = rtlsim_report_json(r);
+  j["metrics"] = metrics_row("allocated, rtlsim (Verilog), " + images, ckpt, "rtlsim", m);
+  j["reference_metrics"] = metrics_row("allocated mixed QAT, " + images, ckpt, "torch", reference);
+  write_json_atomic(p.at("rtlsim.json"), j);
+  std::printf("study rtlsim: %d frames, %lld codes, %lld differ from the integer engine; ESA %.6f (torch on the same "
+              "images %.6f); %.1f FPS measured, %lld clocks a frame (estimated %lld)\n",
+              r.frames, static_cast<long long>(r.codes), static_cast<long long>(r.mismatches), m.esa_score,
+              reference.esa_score, r.fps, static_cast<long long>(r.interval_cycles),
+              static_cast<long long>(r.estimated_cycles));
 }
 
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {

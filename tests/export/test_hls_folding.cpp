@@ -179,7 +179,9 @@ TEST(Folding, WholeModelFoldsLegallyAndWritesFinnConfig) {
     if (u.kind == sq::UnitKind::MVAU) {
       EXPECT_EQ(u.mh() % fu.folding.pe, 0) << u.name;
       EXPECT_EQ(u.mw() % fu.folding.simd, 0) << u.name;
-      if (u.sliding_window()) EXPECT_EQ(u.channels % fu.folding.simd, 0) << u.name;
+      if (u.sliding_window()) {
+        EXPECT_EQ(u.channels % fu.folding.simd, 0) << u.name;
+      }
     } else if (u.kind == sq::UnitKind::VVAU) {
       EXPECT_EQ(u.channels % fu.folding.pe, 0) << u.name;
       EXPECT_EQ(9 % fu.folding.simd, 0) << u.name;

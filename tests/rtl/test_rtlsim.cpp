@@ -55,11 +55,17 @@ void write_rtl(const Design& d) {
 }
 
 // int/ and rtl/ of the paper map at 64x80, folded for `fps` at 187.5 MHz; with
-// `slow_unit`, the first 1x1 convolution (no sliding window) refolded to PE = SIMD = 1,
-// so that the design has one unit far slower than the rest. Made once per directory
+// `slow_unit`, the first 1x1 convolution (no sliding window) refolded to about 3x the
+// frame budget, so that the design has one unit far slower than the rest. Made once per directory
 // name: the verilated build under rtl/build is reused by the tests after it.
 const Design& design(const std::string& name, double fps, bool slow_unit = false) {
-  static std::map<std::string, Design> made;
+  // This process's design directories go when it ends (the shared builds stay).
+  static struct Made : std::map<std::string, Design> {
+    ~Made() {
+      std::error_code ec;
+      for (const auto& [name, d] : *this) fs::remove_all(d.dir, ec);
+    }
+  } made;
   auto it = made.find(name);
   if (it != made.end()) return it->second;
   const auto c = small_config();
@@ -74,9 +80,24 @@ const Design& design(const std::string& name, double fps, bool slow_unit = false
   if (slow_unit) {
     for (sq::FoldedUnit& fu : d.plan.units) {
       if (fu.unit.kind != sq::UnitKind::MVAU || fu.unit.sliding_window()) continue;
-      fu.folding.pe = fu.folding.simd = 1;
+      // The legal folding (same memory styles) closest to 3x the frame budget: slow
+      // enough to stand alone, not so slow that the simulation takes long.
+      int64_t best = -1;
+      for (const sq::Folding& f : sq::legal_foldings(fu.unit)) {
+        if (f.dsp != fu.folding.dsp || f.block_ram != fu.folding.block_ram ||
+            f.thresholds_block_ram != fu.folding.thresholds_block_ram)
+          continue;
+        const int64_t cycles = sq::unit_cycles(fu.unit, f);
+        if (cycles > 2 * d.plan.cycles_per_frame &&
+            (best < 0 || std::llabs(cycles - 3 * d.plan.cycles_per_frame) < std::llabs(best - 3 * d.plan.cycles_per_frame))) {
+          best = cycles;
+          fu.folding.pe = f.pe;
+          fu.folding.simd = f.simd;
+        }
+      }
       fu.cycles = sq::unit_cycles(fu.unit, fu.folding);
       EXPECT_GT(fu.cycles, 2 * d.plan.cycles_per_frame) << fu.unit.name;
+      EXPECT_LT(fu.cycles, 5 * d.plan.cycles_per_frame) << fu.unit.name;
       d.plan.cycles_per_frame = fu.cycles;
       d.plan.bottleneck = fu.unit.name;
       break;
@@ -252,7 +273,7 @@ TEST(Rtlsim, TheIntervalIsTheKnownBottlenecksCycles) {
   if (!have("verilator")) GTEST_SKIP() << "verilator is not installed";
   const Design& d = design("sq_rtl_slow", 3000, true);
   sq::RtlsimOptions o = options(d);
-  const sq::RtlsimReport r = sq::run_rtlsim(o, images_of(3, 35));
+  const sq::RtlsimReport r = sq::run_rtlsim(o, images_of(2, 35));  // two frames give the interval
   ASSERT_TRUE(r.bit_exact()) << sq::rtlsim_report_text(r);
   EXPECT_NEAR(static_cast<double>(r.interval_cycles), static_cast<double>(d.plan.cycles_per_frame),
               0.02 * d.plan.cycles_per_frame)

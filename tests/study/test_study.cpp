@@ -111,10 +111,16 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   EXPECT_TRUE(rtlsim["bit_exact"].get<bool>()) << rtlsim.dump(1);
   EXPECT_GT(rtlsim["frames"].get<int>(), 0);
   EXPECT_GT(rtlsim["fps"].get<double>(), 0);
+  // Its row (its codes through the heads) equals the allocated model's on the same frames.
+  EXPECT_EQ(rtlsim["metrics"]["count"], rtlsim["frames"]);
+  for (const char* k : {"esa_score", "e_q_deg", "e_t_m", "count"})
+    EXPECT_EQ(rtlsim["metrics"][k], rtlsim["reference_metrics"][k]) << k;
+  EXPECT_GT(rtlsim["metrics"]["esa_score"].get<double>(), 0);
   std::stringstream report;
   report << std::ifstream(out + "/report.md").rdbuf();
   for (const char* s : {"Table I", "Int8 QAT", "allocated, csim (HLS C++)", "equals the allocated mixed row",
-                        "the csim row equals it too", "the integer graph equals the exact evaluation on all",
+                        "the csim row equals it too", "allocated, rtlsim (Verilog), first 2 val images",
+                        "its row equals the allocated model's on the same frames", "the integer graph equals the exact evaluation on all",
                         " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png",
                         "Sensitivity methods", "Rank agreement", "Allocation against the paper map",
                         "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18"})

@@ -275,7 +275,9 @@ RtlsimReport run_rtlsim(const RtlsimOptions& o, const std::vector<std::vector<fl
 
   const Value& out = engine.output();
   const size_t out_size = static_cast<size_t>(out.shape[0] * out.shape[1] * out.shape[2]);
-  const CodeComparison c = compare_with_engine(engine, images, read_codes(out_path, out_size * images.size()), "rtlsim");
+  r.output_codes = read_codes(out_path, out_size * images.size());
+  r.output_shape = out.shape;
+  const CodeComparison c = compare_with_engine(engine, images, r.output_codes, "rtlsim");
   r.codes = c.codes;
   r.mismatches = c.mismatches;
   r.first_mismatches = c.first_mismatches;

@@ -69,6 +69,8 @@ struct RtlsimReport {
   std::vector<RtlsimBlock> blocks;
   double backpressure = 0, bubbles = 0;
   std::string fifo_depths;
+  std::vector<int32_t> output_codes;  // the design's, [frames][C][h][w] (empty after a deadlock)
+  std::vector<int64_t> output_shape;  // [C, h, w]
   bool bit_exact() const { return frames > 0 && mismatches == 0 && !deadlock && tlast_errors == 0; }
 };
 
