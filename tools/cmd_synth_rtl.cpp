@@ -19,6 +19,8 @@ int synth_rtl(int argc, char** argv) {
     ("units", "only these units (comma-separated names; default all, with the converters and FIFOs)",
      cxxopts::value<std::string>()->default_value(""))
     ("jobs", "Yosys processes at once", cxxopts::value<int>()->default_value("2"))
+    ("timeout", "seconds one Yosys run may take; a block over it is reported as not mapped (0: no limit)",
+     cxxopts::value<int>()->default_value("0"))
     ("json", "also write the report here", cxxopts::value<std::string>());
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -26,6 +28,8 @@ int synth_rtl(int argc, char** argv) {
   SynthOptions opt;
   opt.export_dir = r["export"].as<std::string>();
   opt.jobs = r["jobs"].as<int>();
+  opt.timeout_s = r["timeout"].as<int>();
+  SQ_CHECK(opt.timeout_s >= 0, "--timeout " << opt.timeout_s << " is negative");
   opt.units = split_list(r["units"].as<std::string>());
   const SynthReport rep = synth_rtl(opt);
   const std::string md = synth_report_markdown(rep);

@@ -200,6 +200,37 @@ TEST(RtlLibrary, YosysSynthesizesEveryModuleForUltrascalePlus) {
   EXPECT_EQ(again.total.luts(), r.total.luts());
 }
 
+// A Yosys run over --timeout is stopped and its block reported as not mapped, outside
+// the totals; the same limit does not run it again (a longer one would).
+TEST(RtlLibrary, SynthRtlTimeoutIsReportedAndNotRetriedUnderTheSameLimit) {
+  if (!have("yosys")) GTEST_SKIP() << "yosys is not installed (scripts/setup-deps.sh installs it)";
+  const Design& d = design("sq_rtl_small", 3000);
+  std::string mvau;  // the MVAU with the most weight words: seconds in Yosys
+  int64_t most = -1;
+  const auto j = sq::read_json_file(d.dir + "/rtl/design.json");
+  for (const auto& u : j["units"]) {
+    if (u["kind"] != "MVAU") continue;
+    const int64_t luts = u["estimated_resources"]["lut"];
+    if (luts > most) most = luts, mvau = u["name"];
+  }
+  ASSERT_FALSE(mvau.empty());
+  sq::SynthOptions o;
+  o.export_dir = d.dir;
+  o.units = {mvau};
+  o.timeout_s = 1;
+  const sq::SynthReport r = sq::synth_rtl(o);
+  ASSERT_EQ(r.groups.size(), 1u);
+  EXPECT_EQ(r.timed_out, static_cast<int64_t>(r.groups[0].blocks.size()));
+  EXPECT_EQ(r.total.luts(), 0);
+  EXPECT_GT(r.est_lut, 0);
+  const std::string md = sq::synth_report_markdown(r);
+  EXPECT_NE(md.find("not mapped within 1 s"), std::string::npos) << md;
+  EXPECT_NE(md.find("total of the mapped blocks"), std::string::npos) << md;
+  const sq::SynthReport again = sq::synth_rtl(o);
+  EXPECT_EQ(again.runs, 0);
+  EXPECT_EQ(again.timed_out, r.timed_out);
+}
+
 // Yosys's stat, read: LUTs, LUTRAM as the LUTs it occupies, SRLs, flip-flops, block RAM.
 TEST(RtlLibrary, YosysStatIsCountedInResources) {
   const sq::XilinxCells c = sq::parse_yosys_stat(

@@ -1,5 +1,7 @@
 #include "export/rtl/synth.h"
 
+#include <sys/wait.h>
+
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -74,7 +76,19 @@ struct Job {
   bool nodsp = false;
   std::string key, stat_path;
   XilinxCells cells;
+  bool timed_out = false;
 };
+
+// The limit a block already timed out under (rtl/synth/KEY.timeout), 0 if none.
+int timed_out_before(const std::string& stat_path) {
+  const std::string marker = stat_path.substr(0, stat_path.size() - 5) + ".timeout";
+  if (!file_exists(marker)) return 0;
+  try {
+    return std::stoi(read_text_file(marker));
+  } catch (const std::exception&) {
+    return 0;
+  }
+}
 
 }  // namespace
 
@@ -182,6 +196,13 @@ SynthReport synth_rtl(const SynthOptions& o) {
         std::lock_guard<std::mutex> lock(mu);
         if (!failure.empty()) return;
       }
+      const int before = timed_out_before(j.stat_path);
+      if (!file_exists(j.stat_path) && o.timeout_s > 0 && before >= o.timeout_s) {
+        j.timed_out = true;  // no longer limit than the one it ran out of
+        std::lock_guard<std::mutex> lock(mu);
+        ++r.cached;
+        continue;
+      }
       if (!file_exists(j.stat_path)) {
         std::string read = "read_verilog -defer";
         for (const auto& f : lib_files) read += " " + f;
@@ -189,8 +210,18 @@ SynthReport synth_rtl(const SynthOptions& o) {
         const std::string script = read + "; hierarchy -top " + j.module + "; synth_xilinx -family xcup -noiopad" +
                                    (j.nodsp ? " -nodsp" : "") + "; tee -q -o " + j.stat_path + ".tmp stat";
         const std::string log = join_path(rtl, "synth/" + j.key + ".log");
-        const int rc = std::system(("cd " + shell_quote(rtl) + " && yosys -q -p " + shell_quote(script) + " > " +
-                                    shell_quote(log) + " 2>&1").c_str());
+        const std::string limit =
+            o.timeout_s > 0 ? "timeout --kill-after=10 " + std::to_string(o.timeout_s) + " " : std::string();
+        const int status = std::system(("cd " + shell_quote(rtl) + " && " + limit + "yosys -q -p " + shell_quote(script) +
+                                        " > " + shell_quote(log) + " 2>&1").c_str());
+        const int rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        if (o.timeout_s > 0 && (rc == 124 || rc == 137)) {
+          write_file_atomic(j.stat_path.substr(0, j.stat_path.size() - 5) + ".timeout", std::to_string(o.timeout_s) + "\n");
+          j.timed_out = true;
+          std::lock_guard<std::mutex> lock(mu);
+          ++r.runs;
+          continue;
+        }
         if (rc != 0 || !file_exists(j.stat_path + ".tmp")) {
           std::lock_guard<std::mutex> lock(mu);
           failure = "synth-rtl: Yosys failed on " + j.module + " (exit status " + std::to_string(rc) + "); see " + log;
@@ -210,7 +241,14 @@ SynthReport synth_rtl(const SynthOptions& o) {
   for (int t = 0; t < std::max(1, o.jobs); ++t) pool.emplace_back(worker);
   for (auto& t : pool) t.join();
   SQ_CHECK(failure.empty(), failure);
-  for (size_t i = 0; i < jobs.size(); ++i) group(job_group[i]).cells += jobs[i].cells;
+  r.timeout_s = o.timeout_s;
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    if (jobs[i].timed_out) {
+      group(job_group[i]).timed_out.push_back(jobs[i].module);
+      ++r.timed_out;
+    }
+    group(job_group[i]).cells += jobs[i].cells;
+  }
   for (const SynthGroup& g : r.groups) {
     r.total += g.cells;
     r.est_lut += g.est_lut;
@@ -234,7 +272,7 @@ nlohmann::json cells_json(const XilinxCells& c) {
 nlohmann::json synth_report_json(const SynthReport& r) {
   nlohmann::json groups = nlohmann::json::array();
   for (const auto& g : r.groups)
-    groups.push_back({{"name", g.name}, {"blocks", g.blocks}, {"yosys", cells_json(g.cells)},
+    groups.push_back({{"name", g.name}, {"blocks", g.blocks}, {"yosys", cells_json(g.cells)}, {"timed_out", g.timed_out},
                       {"cost_model", {{"lut", g.est_lut}, {"bram18", g.est_bram18}, {"dsp", g.est_dsp}, {"uram", g.est_uram}}}});
   return {{"tool", r.yosys},
           {"flow", "synth_xilinx -family xcup -noiopad, each block out of context"},
@@ -244,6 +282,8 @@ nlohmann::json synth_report_json(const SynthReport& r) {
           {"groups", groups},
           {"runs", r.runs},
           {"cached", r.cached},
+          {"timeout_s", r.timeout_s},
+          {"timed_out", r.timed_out},
           {"seconds", r.seconds}};
 }
 
@@ -261,12 +301,22 @@ std::string synth_report_markdown(const SynthReport& r) {
                   (long long)c.ff, (long long)c.carry, (long long)c.bram18, (long long)c.dsp, lut, bram, dsp);
     out << line;
   };
-  for (const auto& g : r.groups) row(g.name, g.cells, g.est_lut, g.est_bram18, g.est_dsp);
-  row("**total**", r.total, r.est_lut, r.est_bram18, r.est_dsp);
+  for (const auto& g : r.groups)
+    row(g.name + (g.timed_out.empty() ? "" : " (" + std::to_string(g.timed_out.size()) + " of " +
+                                                  std::to_string(g.blocks.size()) + " blocks not mapped)"),
+        g.cells, g.est_lut, g.est_bram18, g.est_dsp);
+  row(r.timed_out ? "**total of the mapped blocks**" : "**total**", r.total, r.est_lut, r.est_bram18, r.est_dsp);
   const double lut_ratio = r.est_lut > 0 ? static_cast<double>(r.total.luts()) / r.est_lut : 0;
   std::snprintf(line, sizeof line, "\nYosys / cost model: LUT %.2fx, BRAM18 %lld vs %.0f, DSP %lld vs %.0f (%d Yosys runs, %d cached, %.0f s).\n",
                 lut_ratio, (long long)r.total.bram18, r.est_bram18, (long long)r.total.dsp, r.est_dsp, r.runs, r.cached, r.seconds);
   out << line;
+  if (r.timed_out) {
+    out << "\n" << r.timed_out << " block(s) were not mapped within " << r.timeout_s
+        << " s (--timeout), and are not in the totals (the cost model's figures are of every unit):";
+    for (const auto& g : r.groups)
+      for (const auto& m : g.timed_out) out << " `" << m << "`";
+    out << ". Yosys 0.23 maps a distributed ROM (weights in LUTRAM) as LUT logic, which for large layers takes hours.\n";
+  }
   return out.str();
 }
 

@@ -36,6 +36,7 @@ struct SynthGroup {
   std::vector<std::string> blocks;
   XilinxCells cells;
   double est_lut = 0, est_bram18 = 0, est_dsp = 0, est_uram = 0;  // the cost model's
+  std::vector<std::string> timed_out;  // its blocks Yosys did not map within the time limit
 };
 
 struct SynthReport {
@@ -45,12 +46,18 @@ struct SynthReport {
   int runs = 0, cached = 0;  // Yosys runs made now / taken from rtl/synth/
   double seconds = 0;
   std::string yosys;  // its version line
+  int timeout_s = 0;  // the limit of one Yosys run (0: none)
+  int64_t timed_out = 0;  // blocks not mapped within it (not in the totals)
 };
 
 struct SynthOptions {
   std::string export_dir;
   int jobs = 2;
   std::vector<std::string> units;  // only these units (empty: all)
+  // A Yosys run longer than this is stopped and its block reported as not mapped (0:
+  // no limit). Yosys 0.23 maps a large distributed ROM as LUT logic, which can take
+  // hours and gigabytes. A block that timed out is retried only under a longer limit.
+  int timeout_s = 0;
 };
 
 SynthReport synth_rtl(const SynthOptions& o);
