@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <sstream>
 
+#include "data/preprocess.h"
 #include "train/trainer.h"
 #include "util/error.h"
 
@@ -76,6 +77,47 @@ void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c) {
   c.dist_backend = r["dist-backend"].as<std::string>();
   c.dist_timeout = r["dist-timeout"].as<int>();
   c.sync_bn = r.count("sync-bn") > 0;
+}
+
+void add_qat_run_options(cxxopts::Options& options, const std::string& milestones) {
+  options.add_options("QAT runs")
+    ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
+    ("init", "Float32 checkpoint every run starts from", cxxopts::value<std::string>())
+    ("epochs", "QAT epochs per run", cxxopts::value<int>()->default_value(std::to_string(QatDefaults::epochs)))
+    ("milestones", "MultiStepLR milestones (fractions of the epochs or epoch numbers)",
+     cxxopts::value<std::string>()->default_value(milestones))
+    ("lr", "initial learning rate", cxxopts::value<double>()->default_value(std::to_string(QatDefaults::lr)))
+    ("batch", "batch size", cxxopts::value<int>()->default_value("8"))
+    ("image-size", "network input HxW (default: the checkpoint's)", cxxopts::value<std::string>()->default_value(""))
+    ("calib-steps", "batches that calibrate the activation scales", cxxopts::value<int>()->default_value("8"))
+    ("seed", "seed of shuffling and augmentation (of the first run)", cxxopts::value<uint64_t>()->default_value("1001"))
+    ("no-augment", "disable training augmentation")
+    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
+  add_thread_options(options);
+  add_data_parallel_options(options);
+}
+
+void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t) {
+  for (const char* f : {"data", "init"}) require(r, f);
+  t.data = r["data"].as<std::string>();
+  t.init = r["init"].as<std::string>();
+  t.epochs = r["epochs"].as<int>();
+  t.milestones = parse_number_list("milestones", r["milestones"].as<std::string>());
+  t.lr = r["lr"].as<double>();
+  t.batch = r["batch"].as<int>();
+  t.model.image_h = t.model.image_w = 0;  // 0: the checkpoint's
+  if (!r["image-size"].as<std::string>().empty()) {
+    const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
+    t.model.image_h = s.h;
+    t.model.image_w = s.w;
+  }
+  t.calib_steps = r["calib-steps"].as<int>();
+  t.seed = r["seed"].as<uint64_t>();
+  t.augment = r.count("no-augment") == 0;
+  t.threads = read_threads(r);
+  t.workers = read_workers(r);
+  t.device = r["device"].as<std::string>();
+  read_data_parallel_options(r, t);
 }
 
 }  // namespace sq::cli

@@ -30,4 +30,10 @@ int read_workers(const cxxopts::ParseResult& r);  // -1 = auto
 void add_data_parallel_options(cxxopts::Options& options);
 void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c);
 
+// QAT runs from a Float32 checkpoint (sensitivity run, compare-maps): --data, --init,
+// --epochs, --milestones, --lr, --batch, --image-size (default the checkpoint's: 0),
+// --calib-steps, --seed, --no-augment, --device, and the thread and data-parallel options.
+void add_qat_run_options(cxxopts::Options& options, const std::string& milestones);
+void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t);
+
 }  // namespace sq::cli

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cstdio>
+#include <memory>
 #include <set>
 
 #include "cli_common.h"
@@ -8,6 +9,7 @@
 #include "export/dataflow/layer_cost.h"
 #include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
+#include "sensitivity/controls.h"
 #include "util/fs.h"
 
 namespace sq::cli {
@@ -48,6 +50,13 @@ int allocate(int argc, char** argv) {
     ("format", "spacequant (bit-width config) or fpga-spacepose (that repository's bit_width.json)",
      cxxopts::value<std::string>()->default_value("spacequant"))
     ("allow-partial", "layers the sweep did not measure get the largest candidate (budget) or 3 bits (paper)")
+    ("budget-fraction", "budget: this fraction of the budget (e.g. 0.7 of --budget-of's)",
+     cxxopts::value<double>()->default_value("1"))
+    ("uniform", "budget: also write every uniform map that fits (OUT_uniform_wB.json)")
+    ("random", "budget: also write K random maps using 99-100% of the budget (OUT_random_K.json)",
+     cxxopts::value<int>()->default_value("0"))
+    ("random-seed", "seed of the random maps", cxxopts::value<uint64_t>()->default_value("1"))
+    ("reversed", "budget: also write the allocation with the sensitivity order inverted (OUT_reversed.json)")
     ("force", "overwrite --out");
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
@@ -81,10 +90,14 @@ int allocate(int argc, char** argv) {
   std::vector<double> budgets;
   std::vector<std::string> units;
   if (policy == "paper") {
+    SQ_CHECK(!r.count("uniform") && !r.count("reversed") && r["random"].as<int>() == 0 && r["budget-fraction"].as<double>() == 1,
+             "--uniform, --random, --reversed and --budget-fraction need --policy budget (controls of equal cost)");
     a = allocate_paper(costs, table);
   } else {
     SQ_CHECK(r.count("weight-kbits") + r.count("budget-of") + r.count("fpga-budget") == 1,
              "--policy budget needs one of --weight-kbits K, --budget-of CFG or --fpga-budget FRACTION");
+    const double fraction = r["budget-fraction"].as<double>();
+    SQ_CHECK(fraction > 0 && fraction <= 1, "--budget-fraction " << fraction << " is outside (0, 1]");
     AllocationRequest req;
     req.weight_candidates = int_list("candidates", r["candidates"].as<std::string>());
     req.shared_act_bits = act_bits;
@@ -95,6 +108,7 @@ int allocate(int argc, char** argv) {
       req.fixed.assign(costs.size(), 0);
       for (int i : missing) req.fixed[i] = *std::max_element(req.weight_candidates.begin(), req.weight_candidates.end());
     }
+    std::unique_ptr<BudgetCosts> budget_costs;
     const bool fpga = r.count("fpga-budget") || r.count("fpga");
     if (fpga) {
       const Board board = board_by_name(r["board"].as<std::string>());
@@ -123,17 +137,48 @@ int allocate(int argc, char** argv) {
         SQ_CHECK(f > 0 && f <= 1, "--fpga-budget " << f << " is not a fraction of the board; allowed: (0, 1]");
         budgets = {f * board.capacity.lut, f * board.capacity.bram18};
       }
+      for (double& b : budgets) b *= fraction;
       a = allocate_with_costs(costs, table, bc, budgets, req);
       units = bc.units;
+      budget_costs = std::make_unique<BudgetCosts>(bc);
     } else {
       budgets = {r.count("weight-kbits") ? r["weight-kbits"].as<double>()
                                          : weight_kbits(BitWidthConfig::load(r["budget-of"].as<std::string>(), table), table)};
-      a = allocate_with_costs(costs, table, weight_memory_costs(table), budgets, req);
+      budgets[0] *= fraction;
+      budget_costs = std::make_unique<BudgetCosts>(weight_memory_costs(table));
+      a = allocate_with_costs(costs, table, *budget_costs, budgets, req);
       units = {"kbits"};
     }
     const std::string reference = r.count("reference") ? r["reference"].as<std::string>()
                                   : r.count("budget-of") ? r["budget-of"].as<std::string>() : "";
-    if (!reference.empty()) a = keep_reference_unless_better(a, costs, table, BitWidthConfig::load(reference, table));
+    if (!reference.empty()) {
+      // A reference over a tightened budget cannot be kept.
+      const BitWidthConfig ref = BitWidthConfig::load(reference, table);
+      std::vector<int> w, ab;
+      for (const auto& l : ref.layers()) w.push_back(l.weight_bits), ab.push_back(l.act_bits);
+      const std::vector<double> ref_used = budget_used(*budget_costs, w, ab);
+      bool fits = true;
+      for (size_t i = 0; i < budgets.size(); ++i) fits = fits && ref_used[i] <= budgets[i] + 1e-9;
+      if (fits) a = keep_reference_unless_better(a, costs, table, ref);
+      else std::printf("the reference map '%s' does not fit this budget: not kept\n", reference.c_str());
+    }
+    std::vector<ControlMap> controls;
+    if (r.count("uniform")) controls = uniform_controls(costs, table, *budget_costs, budgets, req);
+    for (auto& m : random_controls(costs, table, *budget_costs, budgets, req, r["random"].as<int>(),
+                                   r["random-seed"].as<uint64_t>()))
+      controls.push_back(std::move(m));
+    if (r.count("reversed")) controls.push_back(reversed_control(costs, table, *budget_costs, budgets, req));
+    const std::string stem = out.size() > 5 && out.substr(out.size() - 5) == ".json" ? out.substr(0, out.size() - 5) : out;
+    for (const ControlMap& m : controls) {
+      const std::string path = stem + "_" + m.name + ".json";
+      SQ_CHECK(r.count("force") || !file_exists(path), "'" << path << "' exists; pass --force to overwrite");
+      write_json_atomic(path, m.allocation.config.to_json());
+      std::printf("control %-12s predicted loss %.4f, weight memory %.1f kbits", m.name.c_str(), m.allocation.predicted_loss,
+                  m.allocation.weight_kbits);
+      for (size_t i = 0; i < budgets.size(); ++i)
+        std::printf(", %.1f of %.1f %s", m.allocation.budget_used[i], budgets[i], units[i].c_str());
+      std::printf(": wrote %s\n", path.c_str());
+    }
   }
   std::printf("%-4s %-22s %-9s %8s %5s %4s %10s %8s\n", "idx", "layer", "role", "params", "wbits", "abits", "pred.loss", "sigma");
   for (const auto& l : table.layers()) {

@@ -18,8 +18,6 @@ int run(int argc, char** argv) {
                      "Layer sweep: the base config with one layer probed, QAT fine-tuned from --init, per layer;\n"
                      "plus one baseline run. One JSON line per finished run in OUT/results.jsonl; restarts skip them.");
   o.add_options()
-    ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
-    ("init", "Float32 checkpoint every run starts from", cxxopts::value<std::string>())
     ("out", "sweep directory (shared by all shards)", cxxopts::value<std::string>())
     ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training) or hessian "
                "(HAWQ-V2 trace x quantization error)", cxxopts::value<std::string>()->default_value("qat"))
@@ -33,25 +31,16 @@ int run(int argc, char** argv) {
     ("layers", "layer indices, e.g. 0-51 or 0,3,7-9, or 'roles' (first, last, and expand/depthwise/projection "
                "early, midway, late)", cxxopts::value<std::string>()->default_value("0-51"))
     ("shard", "i/n: every n-th selected layer from i (SLURM array)", cxxopts::value<std::string>()->default_value("0/1"))
-    ("epochs", "QAT epochs per run", cxxopts::value<int>()->default_value(std::to_string(QatDefaults::epochs)))
-    ("milestones", "MultiStepLR milestones (fractions of the epochs or epoch numbers)",
-     cxxopts::value<std::string>()->default_value("0.35,0.75"))
-    ("lr", "initial learning rate", cxxopts::value<double>()->default_value(std::to_string(QatDefaults::lr)))
-    ("batch", "batch size", cxxopts::value<int>()->default_value("8"))
-    ("image-size", "network input HxW (default: the checkpoint's)", cxxopts::value<std::string>()->default_value(""))
-    ("calib-steps", "batches that calibrate the activation scales", cxxopts::value<int>()->default_value("8"))
-    ("seed", "seed of split, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
-    ("no-augment", "disable training augmentation")
-    ("keep-checkpoints", "keep each run's last.pt / best.pt")
-    ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
-  add_thread_options(o);
-  add_data_parallel_options(o);
+    ("keep-checkpoints", "keep each run's last.pt / best.pt");
+  add_qat_run_options(o, "0.35,0.75");
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
-  for (const char* f : {"data", "init", "out"}) require(r, f);
+  require(r, "out");
   SweepConfig c;
+  TrainConfig& t = c.train;
+  read_qat_run_options(r, t);
   c.out = r["out"].as<std::string>();
-  c.init = r["init"].as<std::string>();
+  c.init = t.init;
   c.probe = Probe::parse(r["probe"].as<std::string>());
   c.method = parse_sweep_method(r["method"].as<std::string>());
   c.baseline_repeats = r["baseline-repeats"].as<int>();
@@ -61,25 +50,6 @@ int run(int argc, char** argv) {
   c.layers = parse_layer_list(r["layers"].as<std::string>(), 52);
   parse_shard(r["shard"].as<std::string>(), &c.shard_index, &c.shard_count);
   c.keep_checkpoints = r.count("keep-checkpoints") > 0;
-  TrainConfig& t = c.train;
-  t.data = r["data"].as<std::string>();
-  t.epochs = r["epochs"].as<int>();
-  t.milestones = parse_number_list("milestones", r["milestones"].as<std::string>());
-  t.lr = r["lr"].as<double>();
-  t.batch = r["batch"].as<int>();
-  t.model.image_h = t.model.image_w = 0;  // 0: the checkpoint's
-  if (!r["image-size"].as<std::string>().empty()) {
-    const ImageSize s = parse_image_size(r["image-size"].as<std::string>());
-    t.model.image_h = s.h;
-    t.model.image_w = s.w;
-  }
-  t.calib_steps = r["calib-steps"].as<int>();
-  t.seed = r["seed"].as<uint64_t>();
-  t.augment = r.count("no-augment") == 0;
-  t.threads = read_threads(r);
-  t.workers = read_workers(r);
-  t.device = r["device"].as<std::string>();
-  read_data_parallel_options(r, t);
   const SweepSummary s = run_sweep(c);
   if (Distributed::instance().rank() == 0)
     std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s\n", s.ran, s.skipped, s.rows.size(),

@@ -5,6 +5,7 @@
 #include "data/preprocess.h"
 #include "train/distributed.h"
 #include "train/trainer.h"
+#include "util/fs.h"
 #include "util/progress.h"
 
 namespace sq::cli {
@@ -36,6 +37,8 @@ int train(int argc, char** argv) {
     ("seed", "seed of split, init, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
     ("split-seed", "the split's own seed (default: --seed), to repeat a run with another seed on one split",
      cxxopts::value<uint64_t>()->default_value("0"))
+    ("split", "train and validate on this split.json (train / val filenames, e.g. compare-maps' DIR/split.json) "
+              "instead of a seeded split", cxxopts::value<std::string>()->default_value(""))
     ("no-augment", "disable training augmentation")
     ("resume", "continue the run in --out from last.pt")
     ("stop-after", "stop after this many epochs in total (resume later)", cxxopts::value<int>()->default_value("0"))
@@ -73,6 +76,8 @@ int train(int argc, char** argv) {
   c.model.dropout = r["dropout"].as<double>();
   c.seed = r["seed"].as<uint64_t>();
   c.split_seed = r["split-seed"].as<uint64_t>();
+  c.split_file = r["split"].as<std::string>();
+  SQ_CHECK(c.split_file.empty() || file_exists(c.split_file), "--split '" << c.split_file << "' does not exist");
   c.augment = r.count("no-augment") == 0;
   c.stop_after = r["stop-after"].as<int>();
   c.device = r["device"].as<std::string>();

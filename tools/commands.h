@@ -17,6 +17,7 @@ int score(int argc, char** argv);
 int bench(int argc, char** argv);
 int sensitivity(int argc, char** argv);
 int allocate(int argc, char** argv);
+int compare_maps(int argc, char** argv);
 int export_model(int argc, char** argv);
 int csim(int argc, char** argv);
 int rtlsim(int argc, char** argv);

@@ -105,8 +105,10 @@ double layer_sigma2(const LayerCost& c, int w, int a) {
   return sw * sw + sa * sa;
 }
 
-Allocation finish(const std::vector<int>& wbits, const std::vector<int>& abits, int shared_act_bits,
-                  const std::vector<LayerCost>& costs, const LayerTable& table) {
+}  // namespace
+
+Allocation allocation_of(const std::vector<int>& wbits, const std::vector<int>& abits, int shared_act_bits,
+                         const std::vector<LayerCost>& costs, const LayerTable& table) {
   Allocation a;
   a.weight_bits = wbits;
   a.act_bits = abits;
@@ -125,6 +127,8 @@ Allocation finish(const std::vector<int>& wbits, const std::vector<int>& abits, 
   a.config = BitWidthConfig::from_json(j, table, "allocation");
   return a;
 }
+
+namespace {
 
 struct Choice {
   int w, a;
@@ -338,7 +342,7 @@ Allocation allocate_with_costs(const std::vector<LayerCost>& costs, const LayerT
     a[i] = c.a;
     for (size_t r = 0; r < budget.size(); ++r) used[r] += c.cost[r] / bc.scale[r];
   }
-  out = finish(w, a, req.shared_act_bits, costs, table);
+  out = allocation_of(w, a, req.shared_act_bits, costs, table);
   out.budget_used = used;
   return out;
 }
@@ -359,7 +363,7 @@ Allocation evaluate_allocation(const std::vector<LayerCost>& costs, const LayerT
     w.push_back(bits.layer(l.index).weight_bits);
     a.push_back(bits.layer(l.index).act_bits);
   }
-  Allocation out = finish(w, a, bits.shared_act_bits(), costs, table);
+  Allocation out = allocation_of(w, a, bits.shared_act_bits(), costs, table);
   out.config = bits;
   return out;
 }
@@ -391,7 +395,7 @@ Allocation allocate_paper(const std::vector<LayerCost>& costs, const LayerTable&
   std::vector<int> bits(costs.size(), 3);
   const int top[] = {6, 4, 4};
   for (size_t r = 0; r < 3 && r < order.size(); ++r) bits[order[r]] = top[r];
-  return finish(bits, std::vector<int>(costs.size(), 4), 4, costs, table);
+  return allocation_of(bits, std::vector<int>(costs.size(), 4), 4, costs, table);
 }
 
 }  // namespace sq

@@ -85,6 +85,10 @@ Allocation allocate_budget(const std::vector<LayerCost>& costs, const LayerTable
                            const std::vector<int>& candidates, int act_bits = 4, const std::vector<int>& fixed = {});
 Allocation allocate_paper(const std::vector<LayerCost>& costs, const LayerTable& table);
 
+// The allocation of given per-layer bits: its predicted loss and sigma, weight memory
+// and config (input 8 bits, the shared quantizers at shared_act_bits).
+Allocation allocation_of(const std::vector<int>& weight_bits, const std::vector<int>& act_bits, int shared_act_bits,
+                         const std::vector<LayerCost>& costs, const LayerTable& table);
 // The predicted loss, sigma and weight memory of a given map.
 Allocation evaluate_allocation(const std::vector<LayerCost>& costs, const LayerTable& table, const BitWidthConfig& bits);
 // `best` unless its predicted gain over `reference` is within the sigma of the difference

@@ -47,6 +47,7 @@ nlohmann::json train_config_to_json(const TrainConfig& c) {
           {"ori_smooth", c.ori_smooth},
           {"seed", c.seed},
           {"split_seed", c.split_seed},
+          {"split_file", c.split_file},
           {"augment", c.augment},
           {"world_size", c.world_size},
           {"sync_bn", c.sync_bn}};
@@ -72,6 +73,7 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
     c.ori_smooth = j.at("ori_smooth").get<double>();
     c.seed = j.at("seed").get<uint64_t>();
     c.split_seed = j.value("split_seed", uint64_t{0});
+    c.split_file = j.value("split_file", "");
     c.augment = j.at("augment").get<bool>();
     c.world_size = j.value("world_size", 1);
     c.sync_bn = j.value("sync_bn", false);
@@ -423,7 +425,8 @@ TrainResult train(const TrainConfig& requested) {
     split = split_from_json(read_json_file(split_path), ds, split_path);
   } else {
     if (writer) prepare_output_dir(c.out, c.force, "run directory");
-    split = make_split(ds, c.split_seed ? c.split_seed : c.seed);
+    split = c.split_file.empty() ? make_split(ds, c.split_seed ? c.split_seed : c.seed)
+                                 : split_from_json(read_json_file(c.split_file), ds, c.split_file);
     if (writer) {
       write_json_atomic(config_path, train_config_to_json(c));
       write_json_atomic(split_path, split_to_json(split));

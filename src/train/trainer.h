@@ -38,6 +38,7 @@ struct TrainConfig {
   double ori_smooth = 3.0;                       // soft-label smoothing s
   uint64_t seed = 1001;                          // split, shuffling, augmentation, init
   uint64_t split_seed = 0;                       // the split's own seed (0 = seed): repeats on one split
+  std::string split_file;  // a split.json to train and validate on instead of a seeded split (compare-maps)
   bool augment = true;
   AugmentOptions augment_options;
   int threads = 0;  // 0 = from the process's CPUs (util/cpus.h)

@@ -2,6 +2,7 @@
 // arguments of a tiny sweep over it.
 #pragma once
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -9,6 +10,7 @@
 
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
+#include "util/fs.h"
 
 namespace sq::test {
 
@@ -36,6 +38,21 @@ inline std::string tiny_sweep_args(const std::string& out, const std::string& la
   return "sensitivity run --data " + tiny_dataset() + " --init " + tiny_float_checkpoint() + " --out " + out +
          " --layers " + layers + " --epochs 1 --milestones 0.9 --calib-steps 1 --no-augment --threads 1 --workers 1"
          " --baseline-repeats 1";
+}
+
+// The CLI with `args` in the background, its output to `log`; returns its pid.
+inline int start_cli_in_background(const std::string& args, const std::string& log) {
+  const std::string pid_file = log + ".pid";
+  const auto r = run_shell("(" + std::string(SPACEQUANT_CLI_PATH) + " " + args + " > " + log + " 2>&1 & echo $! > " +
+                           pid_file + ")");
+  if (r.rc != 0) return -1;
+  return std::stoi(read_text_file(pid_file));
+}
+
+// kill -9, and back when the process is gone.
+inline void kill_and_wait(int pid) {
+  ::kill(pid, SIGKILL);
+  run_shell("while kill -0 " + std::to_string(pid) + " 2>/dev/null; do sleep 0.05; done");
 }
 
 }  // namespace sq::test

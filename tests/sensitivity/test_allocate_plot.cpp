@@ -6,8 +6,11 @@
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
 #include <random>
+#include <set>
 
+#include "export/dataflow/layer_cost.h"
 #include "sensitivity/allocate.h"
+#include "sensitivity/controls.h"
 #include "sensitivity/plot.h"
 #include "support/test_support.h"
 #include "util/fs.h"
@@ -91,7 +94,9 @@ TEST(Allocate, BudgetSolverIsOptimalAndWithinBudget) {
     }
     EXPECT_NEAR(a.predicted_loss, best, 1e-12) << "trial " << trial;
     for (int i = 0; i < 52; ++i)
-      if (fixed[i]) EXPECT_EQ(a.weight_bits[i], 8);
+      if (fixed[i]) {
+        EXPECT_EQ(a.weight_bits[i], 8);
+      }
   }
   // The whole network free: still within budget, and more budget never predicts worse.
   std::vector<double> delta(52, 0.1);
@@ -105,6 +110,108 @@ TEST(Allocate, BudgetSolverIsOptimalAndWithinBudget) {
   }
   EXPECT_THAT(sq::test::error_of([&] { sq::allocate_budget(costs, table(), 10.0, cand); }),
               ::testing::HasSubstr("no map with the candidates fits the budget of 10 kbits"));
+}
+
+// Distinct, seeded deltas: layer l's is (l * 37 mod 52 + 1) / 100.
+std::vector<sq::LayerCost> distinct_costs() {
+  std::vector<double> delta(52);
+  for (int l = 0; l < 52; ++l) delta[l] = ((l * 37) % 52 + 1) / 100.0;
+  return sq::layer_costs(sweep_with_deltas(delta), table());
+}
+
+TEST(AllocationControls, UniformMapsAreEveryCandidateThatFits) {
+  const auto costs = distinct_costs();
+  const sq::AllocationRequest req;
+  const double budget = sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table());
+  const auto maps = sq::uniform_controls(costs, table(), sq::weight_memory_costs(table()), {budget}, req);
+  std::set<int> found;
+  for (const auto& m : maps) {
+    const int b = m.allocation.weight_bits[0];
+    found.insert(b);
+    EXPECT_EQ(m.name, "uniform_w" + std::to_string(b));
+    for (int w : m.allocation.weight_bits) EXPECT_EQ(w, b);
+    EXPECT_LE(m.allocation.budget_used[0], budget);
+    EXPECT_NEAR(m.allocation.weight_kbits, m.allocation.budget_used[0], 1e-9);
+  }
+  // By hand: uniform b bits cost b x the parameter count.
+  int64_t params = 0;
+  for (const auto& l : table().layers()) params += l.params;
+  for (int b : req.weight_candidates)
+    EXPECT_EQ(found.count(b) > 0, params * b / 1000.0 <= budget) << b << " bits, budget " << budget;
+  EXPECT_TRUE(found.count(3));
+}
+
+TEST(AllocationControls, RandomMapsFillTheBudgetWithinOnePercentAndDiffer) {
+  const auto costs = distinct_costs();
+  const sq::AllocationRequest req;
+  // 4.5 bits a weight on average: room for many maps (the paper map's budget is within
+  // 1% of uniform 3 bits, where few maps fit so closely).
+  int64_t params = 0;
+  for (const auto& l : table().layers()) params += l.params;
+  const double budget = 4.5 * params / 1000.0;
+  const auto bc = sq::weight_memory_costs(table());
+  const auto maps = sq::random_controls(costs, table(), bc, {budget}, req, 5, 42);
+  ASSERT_EQ(maps.size(), 5u);
+  std::set<std::vector<int>> distinct;
+  for (const auto& m : maps) {
+    EXPECT_LE(m.allocation.budget_used[0], budget) << m.name;
+    EXPECT_GE(m.allocation.budget_used[0], 0.99 * budget) << m.name;
+    distinct.insert(m.allocation.weight_bits);
+    std::set<int> bits(m.allocation.weight_bits.begin(), m.allocation.weight_bits.end());
+    EXPECT_GE(bits.size(), 2u) << m.name << " is uniform";
+  }
+  EXPECT_EQ(distinct.size(), 5u);
+  // Reproducible from the seed; another seed draws other maps.
+  const auto again = sq::random_controls(costs, table(), bc, {budget}, req, 5, 42);
+  const auto other = sq::random_controls(costs, table(), bc, {budget}, req, 5, 43);
+  for (size_t k = 0; k < 5; ++k) {
+    EXPECT_EQ(again[k].allocation.weight_bits, maps[k].allocation.weight_bits);
+    EXPECT_NE(other[k].allocation.weight_bits, maps[k].allocation.weight_bits);
+  }
+  // Two resources (LUT and BRAM18 at 250 FPS, activations drawn too): the fuller one
+  // within 1% of its budget, neither over.
+  sq::AllocationRequest fpga_req;
+  fpga_req.act_candidates = {4, 8};
+  const auto fc = sq::fpga_costs(table(), {3, 4, 6, 8}, {4, 8}, 250, 187.5, sq::board_by_name("zcu104"));
+  const auto least = sq::budget_used(fc, std::vector<int>(52, 3), std::vector<int>(52, 4));
+  const std::vector<double> budgets{1.3 * least[0], 1.3 * least[1]};
+  for (const auto& m : sq::random_controls(costs, table(), fc, budgets, fpga_req, 3, 7)) {
+    const auto& u = m.allocation.budget_used;
+    EXPECT_LE(u[0], budgets[0]);
+    EXPECT_LE(u[1], budgets[1]);
+    EXPECT_GE(std::max(u[0] / budgets[0], u[1] / budgets[1]), 0.99) << u[0] << " " << u[1];
+  }
+  // A budget no map of the candidates fits is named.
+  sq::AllocationRequest eight;
+  eight.weight_candidates = {8};
+  EXPECT_THAT(sq::test::error_of([&] { sq::random_controls(costs, table(), bc, {budget}, eight, 3, 1); }),
+              ::testing::HasSubstr("found 0 of 3 distinct maps"));
+}
+
+TEST(AllocationControls, TheReversedMapInvertsTheSensitivityOrder) {
+  const auto costs = distinct_costs();
+  const sq::AllocationRequest req;
+  const auto order = sq::sensitivity_order(costs, req);
+  ASSERT_EQ(order.size(), 52u);
+  for (size_t k = 1; k < order.size(); ++k)
+    EXPECT_GE(sq::predicted_loss(costs[order[k - 1]], 3), sq::predicted_loss(costs[order[k]], 3));
+  const auto reversed = sq::reversed_costs(costs, req);
+  auto rorder = sq::sensitivity_order(reversed, req);
+  std::reverse(rorder.begin(), rorder.end());
+  EXPECT_EQ(rorder, order);
+  for (size_t l = 0; l < costs.size(); ++l) EXPECT_EQ(reversed[l].params, costs[l].params);  // sizes stay
+  const double budget = sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table());
+  const auto bc = sq::weight_memory_costs(table());
+  const auto allocated = sq::allocate_with_costs(costs, table(), bc, {budget}, req);
+  const auto rev = sq::reversed_control(costs, table(), bc, {budget}, req);
+  EXPECT_EQ(rev.name, "reversed");
+  EXPECT_LE(rev.allocation.budget_used[0], budget);
+  // The allocation is optimal for the true sensitivities; the reversed map is worse by them,
+  // and gives the ten most sensitive layers fewer bits in total.
+  EXPECT_GT(rev.allocation.predicted_loss, allocated.predicted_loss);
+  int top_allocated = 0, top_reversed = 0;
+  for (int k = 0; k < 10; ++k) top_allocated += allocated.weight_bits[order[k]], top_reversed += rev.allocation.weight_bits[order[k]];
+  EXPECT_GT(top_allocated, top_reversed);
 }
 
 TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
@@ -132,7 +239,9 @@ TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
             "delta_std,epochs,seconds");
   int n = 0;
   while (std::getline(in, line)) {
-    if (n == 2) EXPECT_THAT(line, ::testing::StartsWith("1,features.1.conv.0.0,depthwise,288,"));
+    if (n == 2) {
+      EXPECT_THAT(line, ::testing::StartsWith("1,features.1.conv.0.0,depthwise,288,"));
+    }
     ++n;
   }
   EXPECT_EQ(n, 53);
@@ -209,6 +318,23 @@ TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
   ASSERT_EQ(csv.rc, 0) << csv.output;
   EXPECT_TRUE(sq::read_json_file(dir + "/f.json").contains("inverted_residual"));
   EXPECT_EQ(sq::BitWidthConfig::load(dir + "/f.json", table()).to_json(), b.to_json());
+  // Controls beside --out at 70% of the paper map's weight memory.
+  auto ctl = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --budget-of paper --budget-fraction 0.7"
+                               " --candidates 1,2,3,4,6,8 --uniform --random 2 --reversed --out " + dir + "/c.json");
+  ASSERT_EQ(ctl.rc, 0) << ctl.output;
+  const double paper_kbits = sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table());
+  for (const char* f : {"c.json", "c_random_1.json", "c_random_2.json", "c_reversed.json"})
+    EXPECT_LE(sq::weight_kbits(sq::BitWidthConfig::load(dir + "/" + f, table()), table()), 0.7 * paper_kbits + 1e-6) << f;
+  int64_t params = 0;
+  for (const auto& l : table().layers()) params += l.params;
+  for (int b : {1, 2, 3, 4, 6, 8})  // a uniform map where it fits
+    EXPECT_EQ(sq::file_exists(dir + "/c_uniform_w" + std::to_string(b) + ".json"), params * b / 1000.0 <= 0.7 * paper_kbits) << b;
+  EXPECT_TRUE(sq::file_exists(dir + "/c_uniform_w1.json"));
+  EXPECT_FALSE(sq::file_exists(dir + "/c_uniform_w3.json"));
+  EXPECT_THAT(ctl.output, ::testing::HasSubstr("does not fit this budget: not kept"));
+  auto paper_ctl = sq::test::run_cli("allocate --sensitivity " + dir + " --policy paper --random 2 --out " + dir + "/x.json");
+  EXPECT_NE(paper_ctl.rc, 0);
+  EXPECT_THAT(paper_ctl.output, ::testing::HasSubstr("need --policy budget"));
   // A sweep that misses layers needs --allow-partial.
   const std::string part = dir + "/part.jsonl";
   auto rows = sweep_with_deltas(delta);

@@ -2,7 +2,6 @@
 // after kill -9 without redoing or losing a run, concurrent shards into one directory.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
-#include <signal.h>
 
 #include <chrono>
 #include <cmath>
@@ -89,19 +88,14 @@ TEST(Sweep, ThreeLayersGiveBaselinePlusThreeRowsFromTheLayerTable) {
 TEST(Sweep, RestartAfterKillKeepsFinishedRowsAndRunsEachLayerOnce) {
   const std::string out = fresh_dir("sq_sweep_kill");
   const std::string args = tiny_sweep_args(out, "0-5");
-  const std::string pid_file = out + ".pid";
-  ASSERT_EQ(run_shell("(" + std::string(SPACEQUANT_CLI_PATH) + " " + args + " > " + out + ".log 2>&1 & echo $! > " +
-                      pid_file + ")")
-                .rc,
-            0);
-  const int pid = std::stoi(sq::read_text_file(pid_file));
+  const int pid = start_cli_in_background(args, out + ".log");
+  ASSERT_GT(pid, 0);
   const std::string results = out + "/results.jsonl";
   // Kill -9 as soon as three runs (baseline + 2 layers) are recorded.
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
   while (count_lines(results) < 3 && std::chrono::steady_clock::now() < deadline)
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  ::kill(pid, SIGKILL);
-  run_shell("while kill -0 " + std::to_string(pid) + " 2>/dev/null; do sleep 0.05; done");
+  kill_and_wait(pid);
   const auto before = sq::read_sweep_results(out);
   ASSERT_GE(before.size(), 3u);
   ASSERT_LT(before.size(), 7u) << "the sweep finished before it could be killed";
