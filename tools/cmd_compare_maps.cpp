@@ -1,9 +1,12 @@
 #include <cstdio>
+#include <filesystem>
+#include <sstream>
 #include <nlohmann/json.hpp>
 
 #include "cli_common.h"
 #include "commands.h"
 #include "sensitivity/compare_maps.h"
+#include "util/fs.h"
 
 namespace sq::cli {
 
@@ -48,6 +51,36 @@ int compare_maps(int argc, char** argv) {
   c.resume = r.count("resume") > 0;
   c.force = r.count("force") > 0;
   run_compare_maps(c);
+  return 0;
+}
+
+int pareto(int argc, char** argv) {
+  cxxopts::Options o("spacequant pareto",
+                     "Pareto figures and one table of compare-maps directories (e.g. one per budget): every map's ESA with\n"
+                     "its 95% CI against its weight memory and against its LUT, the allocated maps joined.");
+  o.add_options()
+    ("compare", "comparison directories (compare-maps --out), comma-separated", cxxopts::value<std::string>())
+    ("out", "where pareto_kbits.png, pareto_lut.png and pareto.md go", cxxopts::value<std::string>());
+  cxxopts::ParseResult r;
+  if (!parse_or_help(o, argc, argv, r)) return 0;
+  for (const char* f : {"compare", "out"}) require(r, f);
+  std::vector<nlohmann::json> comparisons;
+  std::vector<std::string> names;
+  std::stringstream list(r["compare"].as<std::string>());
+  for (std::string dir; std::getline(list, dir, ',');) {
+    const std::string path = join_path(dir, "comparison.json");
+    SQ_CHECK(file_exists(path), "--compare: '" << path << "' does not exist (run compare-maps --out " << dir << ")");
+    comparisons.push_back(read_json_file(path));
+    std::string name = dir;
+    while (name.size() > 1 && name.back() == '/') name.pop_back();
+    names.push_back(name.substr(name.find_last_of('/') + 1));
+  }
+  const std::string out = r["out"].as<std::string>();
+  std::filesystem::create_directories(out);
+  write_pareto_figure(comparisons, "weight_kbits", join_path(out, "pareto_kbits.png"));
+  write_pareto_figure(comparisons, "lut", join_path(out, "pareto_lut.png"));
+  write_file_atomic(join_path(out, "pareto.md"), pareto_table_markdown(comparisons, names));
+  std::printf("wrote %s/pareto_kbits.png, pareto_lut.png, pareto.md\n", out.c_str());
   return 0;
 }
 

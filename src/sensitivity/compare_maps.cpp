@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 #include <set>
 #include <sstream>
@@ -21,6 +22,7 @@
 #include "sensitivity/paired_stats.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
+#include "util/chart.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -402,6 +404,130 @@ nlohmann::json run_compare_maps(const CompareMapsConfig& config) {
                 join_path(c.out, "report.md").c_str());
   }
   return j;
+}
+
+namespace {
+
+enum class MapKind { Allocated, Paper, Uniform, Random, Reversed, Other };
+
+MapKind kind_of(const std::string& name) {
+  if (name == "allocated") return MapKind::Allocated;
+  if (name == "paper") return MapKind::Paper;
+  if (name.rfind("uniform", 0) == 0) return MapKind::Uniform;
+  if (name.rfind("random", 0) == 0) return MapKind::Random;
+  if (name.rfind("reversed", 0) == 0) return MapKind::Reversed;
+  return MapKind::Other;
+}
+
+const char* kind_label(MapKind k) {
+  switch (k) {
+    case MapKind::Allocated: return "allocated";
+    case MapKind::Paper: return "paper map";
+    case MapKind::Uniform: return "uniform";
+    case MapKind::Random: return "random, equal cost";
+    case MapKind::Reversed: return "reversed sensitivities";
+    case MapKind::Other: return "other";
+  }
+  return "?";
+}
+
+double cost_of(const nlohmann::json& map, const std::string& x) {
+  return x == "lut" ? map.at("fpga").at("lut").get<double>() : map.at("weight_kbits").get<double>();
+}
+
+void draw_marker(cv::Mat& img, cv::Point at, MapKind k) {
+  const cv::Scalar ink = k == MapKind::Allocated ? chart::series_colour(0)
+                         : k == MapKind::Paper   ? chart::kInk
+                         : k == MapKind::Uniform ? chart::series_colour(1)
+                         : k == MapKind::Random  ? chart::series_colour(2)
+                                                 : chart::series_colour(3);
+  switch (k) {
+    case MapKind::Allocated: cv::circle(img, at, 6, ink, cv::FILLED, cv::LINE_AA); break;
+    case MapKind::Paper: cv::drawMarker(img, at, ink, cv::MARKER_SQUARE, 11, 2, cv::LINE_AA); break;
+    case MapKind::Uniform: cv::drawMarker(img, at, ink, cv::MARKER_DIAMOND, 12, 2, cv::LINE_AA); break;
+    case MapKind::Random: cv::drawMarker(img, at, ink, cv::MARKER_CROSS, 11, 2, cv::LINE_AA); break;
+    default: cv::drawMarker(img, at, ink, cv::MARKER_TRIANGLE_DOWN, 12, 2, cv::LINE_AA); break;
+  }
+}
+
+}  // namespace
+
+void write_pareto_figure(const std::vector<nlohmann::json>& comparisons, const std::string& x, const std::string& path) {
+  SQ_CHECK(x == "weight_kbits" || x == "lut", "pareto: x '" << x << "': allowed: weight_kbits, lut");
+  struct Point {
+    double x, mean, low, high;
+    MapKind kind;
+  };
+  std::vector<Point> points;
+  for (const auto& c : comparisons) {
+    size_t done = 0;
+    for (const auto& m : c.at("maps")) {
+      if (!m.contains("esa_mean")) continue;
+      ++done;
+      points.push_back({cost_of(m, x), m.at("esa_mean").get<double>(), m.at("esa_ci95").at(0).get<double>(),
+                        m.at("esa_ci95").at(1).get<double>(), kind_of(m.at("name").get<std::string>())});
+    }
+    SQ_CHECK(done > 0, "pareto: a comparison has no map with all its seeds done");
+  }
+  double xlo = 1e300, xhi = -1e300, ylo = 1e300, yhi = -1e300;
+  for (const auto& p : points) {
+    xlo = std::min(xlo, p.x), xhi = std::max(xhi, p.x);
+    ylo = std::min(ylo, p.low), yhi = std::max(yhi, p.high);
+  }
+  const double xpad = std::max(0.05 * (xhi - xlo), 1e-3 * std::max(1.0, xhi)), ypad = std::max(0.08 * (yhi - ylo), 1e-3);
+  const int width = 760, height = 500, top = 70, bottom = height - 60, right = width - 30;
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const chart::Axis ay{ylo - ypad, yhi + ypad, false, bottom, top};
+  const chart::Axis ax{xlo - xpad, xhi + xpad, false, chart::left_margin(ay), right};
+  chart::draw_frame(img, ax, ay, "ESA against " + std::string(x == "lut" ? "LUT at the target frame rate" : "weight memory"),
+                    x == "lut" ? "LUT (cost model, the layers' units)" : "weight memory (kbits)",
+                    "ESA score (lower is better), 95% CI");
+  // The allocated front first, under the markers.
+  std::vector<cv::Point> front;
+  for (const auto& p : points)
+    if (p.kind == MapKind::Allocated) front.push_back({ax.px(p.x), ay.px(p.mean)});
+  std::sort(front.begin(), front.end(), [](const cv::Point& a, const cv::Point& b) { return a.x < b.x; });
+  if (front.size() > 1) cv::polylines(img, front, false, chart::series_colour(0), 2, cv::LINE_AA);
+  std::set<MapKind> kinds;
+  for (const auto& p : points) {
+    const int px = ax.px(p.x);
+    cv::line(img, {px, ay.px(p.low)}, {px, ay.px(p.high)}, chart::kGrid * 0.6, 1, cv::LINE_AA);
+    draw_marker(img, {px, ay.px(p.mean)}, p.kind);
+    kinds.insert(p.kind);
+  }
+  int lx = ax.p0 + 8;
+  for (MapKind k : kinds) {
+    draw_marker(img, {lx + 6, top - 22}, k);
+    chart::text(img, kind_label(k), {lx + 16, top - 17}, chart::kTickScale);
+    lx += 40 + chart::text_width(kind_label(k), chart::kTickScale);
+  }
+  chart::write_png(path, img);
+}
+
+std::string pareto_table_markdown(const std::vector<nlohmann::json>& comparisons, const std::vector<std::string>& names) {
+  std::ostringstream out;
+  out << "| comparison | map | weight kbits | LUT | ESA | 95% CI | allocated against it |\n|---|---|---|---|---|---|---|\n";
+  for (size_t k = 0; k < comparisons.size(); ++k) {
+    const auto& c = comparisons[k];
+    std::map<std::string, std::string> verdict;
+    for (const auto& p : c.at("pairs")) {
+      if (p.at("a") == "allocated")
+        verdict[p.at("b")] = p.at("verdict").get<std::string>() + " (" + fmt("%+.4f", p.at("difference").get<double>()) + " " +
+                             signed_interval_text(p.at("ci95")) + ")";
+      else if (p.at("b") == "allocated")  // b - a the other way round: the allocation's view
+        verdict[p.at("a")] = "(" + p.at("a").get<std::string>() + " against allocated: " +
+                             p.at("verdict").get<std::string>() + ")";
+    }
+    for (const auto& m : c.at("maps")) {
+      const std::string name = m.at("name");
+      out << "| " << names.at(k) << " | " << name << " | " << fmt("%.1f", m.at("weight_kbits").get<double>()) << " | "
+          << fmt("%.0f", m.at("fpga").at("lut").get<double>()) << " | "
+          << (m.contains("esa_mean") ? fmt("%.4f", m.at("esa_mean").get<double>()) : std::string("(incomplete)")) << " | "
+          << (m.contains("esa_ci95") ? interval_text(m.at("esa_ci95")) : std::string("")) << " | "
+          << (verdict.count(name) ? verdict[name] : std::string(name == "allocated" ? "-" : "")) << " |\n";
+    }
+  }
+  return out.str();
 }
 
 }  // namespace sq

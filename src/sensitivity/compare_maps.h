@@ -52,4 +52,14 @@ nlohmann::json run_compare_maps(const CompareMapsConfig& c);
 nlohmann::json summarize_comparison(const CompareMapsConfig& c);
 std::string comparison_report_markdown(const nlohmann::json& comparison);
 
+// Pareto figure of one or more comparisons (e.g. one per budget): every map's ESA with
+// its 95% CI against its cost, `x` = "weight_kbits" or "lut"; marker by kind (the
+// allocation, the paper map, uniform, random, reversed, others), the comparisons'
+// allocated maps joined into the allocated front. Errors name a comparison without
+// finished maps.
+void write_pareto_figure(const std::vector<nlohmann::json>& comparisons, const std::string& x, const std::string& path);
+// One table of every map of the comparisons: budget (its comparison), cost, ESA, CI, and
+// the allocation's verdict against each control.
+std::string pareto_table_markdown(const std::vector<nlohmann::json>& comparisons, const std::vector<std::string>& names);
+
 }  // namespace sq

@@ -13,6 +13,7 @@
 #include <thread>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "sweep_fixture.h"
 #include "util/fs.h"
@@ -112,6 +113,21 @@ TEST(CompareMaps, PairedSeedsHoldoutSelectionAndVerdicts) {
   const std::string md = sq::read_text_file(out + "/report.md");
   for (const char* s : {"| a | b |", "**equivalent**", "holdout", "95% CI", "weight kbits"})
     EXPECT_NE(md.find(s), std::string::npos) << s << "\n" << md;
+
+  // The Pareto figures and table of the comparison.
+  r = run_cli("pareto --compare " + out + " --out " + out + "/pareto");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  for (const char* png : {"pareto_kbits.png", "pareto_lut.png"}) {
+    const cv::Mat img = cv::imread(out + "/pareto/" + png);
+    EXPECT_EQ(img.cols, 760) << png;
+    EXPECT_EQ(img.rows, 500) << png;
+  }
+  const std::string table = sq::read_text_file(out + "/pareto/pareto.md");
+  EXPECT_NE(table.find("| sq_compare_maps_"), std::string::npos) << table;
+  EXPECT_NE(table.find("| c |"), std::string::npos) << table;
+  r = run_cli("pareto --compare " + out + "/nothing --out " + out + "/pareto");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("comparison.json' does not exist"));
 
   // Resume with nothing missing runs nothing; with other maps it is a named error.
   r = run_cli(compare_args(out, "a=w4a4,b=w4a4,c=w8a8", 2) + " --resume");
