@@ -7,7 +7,7 @@
 # at fraction 1 also the paper map), all compared by `compare-maps` with $SEEDS paired
 # seeds on the labelled test split. Resumable: run it again and it continues.
 # Knobs (environment): OUT (pareto-out), COUNT (2000), FRACTIONS ("1.0 0.7"), SEEDS (3),
-# RANDOM_MAPS (3), EPOCHS (QAT epochs a run, 3), FLOAT_EPOCHS (8), CANDIDATES (2,3,4,6,8),
+# RANDOM_MAPS (3), SHUFFLED_MAPS (0: allocations with permuted sensitivities), EPOCHS (QAT epochs a run, 3), FLOAT_EPOCHS (8), CANDIDATES (2,3,4,6,8),
 # METHOD (hessian), THREADS (0: from the CPUs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,6 +16,7 @@ COUNT=${COUNT:-2000}
 FRACTIONS=${FRACTIONS:-1.0 0.7}
 SEEDS=${SEEDS:-3}
 RANDOM_MAPS=${RANDOM_MAPS:-3}
+SHUFFLED_MAPS=${SHUFFLED_MAPS:-0}
 EPOCHS=${EPOCHS:-3}
 FLOAT_EPOCHS=${FLOAT_EPOCHS:-8}
 CANDIDATES=${CANDIDATES:-2,3,4,6,8}
@@ -47,7 +48,8 @@ mkdir -p "$OUT/maps"
 for f in $FRACTIONS; do
   echo "== budget: $f of the paper map's weight memory; the allocation and its controls"
   "$SQ" allocate --sensitivity "$OUT/sweep" --method "$METHOD" --policy budget --budget-of paper --budget-fraction "$f" \
-    --candidates "$CANDIDATES" --uniform --random "$RANDOM_MAPS" --reversed --out "$OUT/maps/b$f.json" --force
+    --candidates "$CANDIDATES" --uniform --random "$RANDOM_MAPS" --reversed --shuffled "$SHUFFLED_MAPS" \
+    --out "$OUT/maps/b$f.json" --force
   maps="allocated=$OUT/maps/b$f.json"
   for m in "$OUT/maps/b${f}"_*.json; do
     name=$(basename "$m" .json)

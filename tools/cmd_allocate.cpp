@@ -55,7 +55,9 @@ int allocate(int argc, char** argv) {
     ("uniform", "budget: also write every uniform map that fits (OUT_uniform_wB.json)")
     ("random", "budget: also write K random maps using 99-100% of the budget (OUT_random_K.json)",
      cxxopts::value<int>()->default_value("0"))
-    ("random-seed", "seed of the random maps", cxxopts::value<uint64_t>()->default_value("1"))
+    ("random-seed", "seed of the random and shuffled maps", cxxopts::value<uint64_t>()->default_value("1"))
+    ("shuffled", "budget: also write K allocations with the sensitivities randomly permuted among the layers "
+                 "(OUT_shuffled_K.json)", cxxopts::value<int>()->default_value("0"))
     ("reversed", "budget: also write the allocation with the sensitivity order inverted (OUT_reversed.json)")
     ("force", "overwrite --out");
   cxxopts::ParseResult r;
@@ -90,8 +92,9 @@ int allocate(int argc, char** argv) {
   std::vector<double> budgets;
   std::vector<std::string> units;
   if (policy == "paper") {
-    SQ_CHECK(!r.count("uniform") && !r.count("reversed") && r["random"].as<int>() == 0 && r["budget-fraction"].as<double>() == 1,
-             "--uniform, --random, --reversed and --budget-fraction need --policy budget (controls of equal cost)");
+    SQ_CHECK(!r.count("uniform") && !r.count("reversed") && r["random"].as<int>() == 0 && r["shuffled"].as<int>() == 0 &&
+                 r["budget-fraction"].as<double>() == 1,
+             "--uniform, --random, --reversed, --shuffled and --budget-fraction need --policy budget (controls of equal cost)");
     a = allocate_paper(costs, table);
   } else {
     SQ_CHECK(r.count("weight-kbits") + r.count("budget-of") + r.count("fpga-budget") == 1,
@@ -168,6 +171,9 @@ int allocate(int argc, char** argv) {
                                    r["random-seed"].as<uint64_t>()))
       controls.push_back(std::move(m));
     if (r.count("reversed")) controls.push_back(reversed_control(costs, table, *budget_costs, budgets, req));
+    for (auto& m : shuffled_controls(costs, table, *budget_costs, budgets, req, r["shuffled"].as<int>(),
+                                     r["random-seed"].as<uint64_t>()))
+      controls.push_back(std::move(m));
     const std::string stem = out.size() > 5 && out.substr(out.size() - 5) == ".json" ? out.substr(0, out.size() - 5) : out;
     for (const ControlMap& m : controls) {
       const std::string path = stem + "_" + m.name + ".json";

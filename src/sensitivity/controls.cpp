@@ -187,18 +187,39 @@ std::vector<int> sensitivity_order(const std::vector<LayerCost>& costs, const Al
   return order;
 }
 
+std::vector<LayerCost> permuted_costs(const std::vector<LayerCost>& costs, const std::vector<int>& perm) {
+  SQ_CHECK(perm.size() == costs.size(), "controls: a permutation of " << perm.size() << " for " << costs.size() << " layers");
+  std::vector<LayerCost> out = costs;
+  for (size_t l = 0; l < costs.size(); ++l) {
+    const LayerCost& from = costs.at(perm[l]);
+    // The predictions move; the layer keeps its own size (its weight memory).
+    out[l].delta_at = from.delta_at;
+    out[l].sigma_at = from.sigma_at;
+    out[l].act_delta_at = from.act_delta_at;
+    out[l].act_sigma_at = from.act_sigma_at;
+  }
+  return out;
+}
+
 std::vector<LayerCost> reversed_costs(const std::vector<LayerCost>& costs, const AllocationRequest& req) {
   const std::vector<int> order = sensitivity_order(costs, req);
-  std::vector<LayerCost> out = costs;
-  const size_t n = order.size();
-  for (size_t k = 0; k < n; ++k) {
-    LayerCost& to = out[order[k]];
-    const LayerCost& from = costs[order[n - 1 - k]];
-    // The predictions move; the layer keeps its own size (its weight memory).
-    to.delta_at = from.delta_at;
-    to.sigma_at = from.sigma_at;
-    to.act_delta_at = from.act_delta_at;
-    to.act_sigma_at = from.act_sigma_at;
+  std::vector<int> perm(costs.size());
+  for (size_t k = 0; k < order.size(); ++k) perm[order[k]] = order[order.size() - 1 - k];
+  return permuted_costs(costs, perm);
+}
+
+std::vector<ControlMap> shuffled_controls(const std::vector<LayerCost>& costs, const LayerTable& table,
+                                          const BudgetCosts& bc, const std::vector<double>& budgets,
+                                          const AllocationRequest& req, int count, uint64_t seed) {
+  SQ_CHECK(count >= 0, "shuffled controls: count " << count << " is negative");
+  std::mt19937_64 rng(seed);
+  std::vector<ControlMap> out;
+  for (int k = 1; k <= count; ++k) {
+    std::vector<int> perm(costs.size());
+    std::iota(perm.begin(), perm.end(), 0);
+    std::shuffle(perm.begin(), perm.end(), rng);
+    const Allocation a = allocate_with_costs(permuted_costs(costs, perm), table, bc, budgets, req);
+    out.push_back(control_of("shuffled_" + std::to_string(k), a.weight_bits, a.act_bits, costs, table, bc, req));
   }
   return out;
 }

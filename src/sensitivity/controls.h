@@ -9,7 +9,8 @@
 //             from each other, reproducible from the seed;
 //   reversed  the allocation of the same budget with the sensitivity order inverted:
 //             the i-th most sensitive layer takes the predicted losses of the i-th least
-//             sensitive one, so the layers the sweep found fragile get the fewest bits.
+//             sensitive one, so the layers the sweep found fragile get the fewest bits;
+//   shuffled  allocations with the sensitivities randomly permuted among the layers.
 #pragma once
 
 #include <cstdint>
@@ -42,6 +43,16 @@ std::vector<ControlMap> random_controls(const std::vector<LayerCost>& costs, con
 // weight candidate, ties by index), and the costs with that order inverted.
 std::vector<int> sensitivity_order(const std::vector<LayerCost>& costs, const AllocationRequest& request);
 std::vector<LayerCost> reversed_costs(const std::vector<LayerCost>& costs, const AllocationRequest& request);
+
+// The costs with layer i taking the predictions of layer perm[i] (sizes stay).
+std::vector<LayerCost> permuted_costs(const std::vector<LayerCost>& costs, const std::vector<int>& perm);
+
+// `count` allocations of the same budget with the sensitivities randomly permuted among
+// the layers ("shuffled_K"): the same solver and cost structure without the ranking, so
+// beating them is what the ranking itself is worth. Reproducible from the seed.
+std::vector<ControlMap> shuffled_controls(const std::vector<LayerCost>& costs, const LayerTable& table,
+                                          const BudgetCosts& bc, const std::vector<double>& budgets,
+                                          const AllocationRequest& request, int count, uint64_t seed);
 
 ControlMap reversed_control(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& bc,
                             const std::vector<double>& budgets, const AllocationRequest& request);

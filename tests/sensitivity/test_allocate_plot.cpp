@@ -214,6 +214,33 @@ TEST(AllocationControls, TheReversedMapInvertsTheSensitivityOrder) {
   EXPECT_GT(top_allocated, top_reversed);
 }
 
+TEST(AllocationControls, ShuffledSensitivitiesKeepTheBudgetAndTheSolver) {
+  const auto costs = distinct_costs();
+  const sq::AllocationRequest req;
+  const double budget = sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table());
+  const auto bc = sq::weight_memory_costs(table());
+  const auto allocated = sq::allocate_with_costs(costs, table(), bc, {budget}, req);
+  const auto maps = sq::shuffled_controls(costs, table(), bc, {budget}, req, 3, 9);
+  ASSERT_EQ(maps.size(), 3u);
+  const auto again = sq::shuffled_controls(costs, table(), bc, {budget}, req, 3, 9);
+  for (size_t k = 0; k < maps.size(); ++k) {
+    EXPECT_EQ(maps[k].name, "shuffled_" + std::to_string(k + 1));
+    EXPECT_LE(maps[k].allocation.budget_used[0], budget);
+    EXPECT_EQ(again[k].allocation.weight_bits, maps[k].allocation.weight_bits);  // from the seed
+    // Judged by the true sensitivities, no permutation beats the allocation.
+    EXPECT_GE(maps[k].allocation.predicted_loss, allocated.predicted_loss - 1e-12);
+  }
+  EXPECT_NE(maps[0].allocation.weight_bits, maps[1].allocation.weight_bits);
+  // A permutation moves the predictions, not the sizes.
+  std::vector<int> perm(52);
+  for (int l = 0; l < 52; ++l) perm[l] = (l + 1) % 52;
+  const auto moved = sq::permuted_costs(costs, perm);
+  for (int l = 0; l < 52; ++l) {
+    EXPECT_EQ(moved[l].params, costs[l].params);
+    EXPECT_EQ(moved[l].delta_at, costs[(l + 1) % 52].delta_at);
+  }
+}
+
 TEST(SweepFigures, PngsOfTheExpectedSizeAndMergeMatchesTheRows) {
   const std::string dir = testing::TempDir() + "sq_sweep_plot";
   std::filesystem::create_directories(dir);
@@ -320,10 +347,11 @@ TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
   EXPECT_EQ(sq::BitWidthConfig::load(dir + "/f.json", table()).to_json(), b.to_json());
   // Controls beside --out at 70% of the paper map's weight memory.
   auto ctl = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --budget-of paper --budget-fraction 0.7"
-                               " --candidates 1,2,3,4,6,8 --uniform --random 2 --reversed --out " + dir + "/c.json");
+                               " --candidates 1,2,3,4,6,8 --uniform --random 2 --reversed --shuffled 1 --out " + dir +
+                               "/c.json");
   ASSERT_EQ(ctl.rc, 0) << ctl.output;
   const double paper_kbits = sq::weight_kbits(sq::BitWidthConfig::preset("paper", table()), table());
-  for (const char* f : {"c.json", "c_random_1.json", "c_random_2.json", "c_reversed.json"})
+  for (const char* f : {"c.json", "c_random_1.json", "c_random_2.json", "c_reversed.json", "c_shuffled_1.json"})
     EXPECT_LE(sq::weight_kbits(sq::BitWidthConfig::load(dir + "/" + f, table()), table()), 0.7 * paper_kbits + 1e-6) << f;
   int64_t params = 0;
   for (const auto& l : table().layers()) params += l.params;
