@@ -76,6 +76,12 @@ TEST(CliErrors, MissingImage) {
   EXPECT_THAT(r.output, ::testing::HasSubstr(".jpg"));
 }
 
+TEST(CliErrors, MissingSplitFileIsNamed) {
+  auto r = run_cli("train --data x --out " + tmp("sq_cli_split_run") + " --split /no/such/split.json --force");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("--split '/no/such/split.json' does not exist"));
+}
+
 TEST(CliErrors, BadImageSizeNamesValue) {
   auto r = run_cli("train --data x --out " + tmp("sq_cli_size_run") + " --image-size 240by240 --force");
   EXPECT_NE(r.rc, 0);

@@ -89,6 +89,29 @@ TEST(Trainer, MultiStepScheduleFromFractions) {
   EXPECT_EQ(sq::milestone_epochs(c), (std::vector<int>{7, 15}));
 }
 
+// A given split.json (compare-maps' DIR/split.json) is the run's: it trains and
+// validates on exactly those images.
+TEST(Trainer, AGivenSplitFileIsTheRunsSplit) {
+  const std::string dir = (fs::temp_directory_path() / ("sq_train_split_" + std::to_string(::getpid()))).string();
+  auto c = tiny_config(dir + "/run");
+  const sq::Dataset ds = sq::open_dataset(c.data);
+  nlohmann::json split = {{"method", "given"}, {"seed", 7}, {"train", nlohmann::json::array()}, {"val", nlohmann::json::array()}};
+  for (size_t i = 0; i < 16; ++i) split["train"].push_back(ds.train[i].filename);
+  for (size_t i = 16; i < 20; ++i) split["val"].push_back(ds.train[i].filename);
+  fs::create_directories(dir);
+  sq::write_json_atomic(dir + "/split.json", split);
+  c.split_file = dir + "/split.json";
+  c.epochs = 1;
+  c.augment = false;
+  sq::train(c);
+  const auto used = sq::read_json_file(dir + "/run/split.json");
+  EXPECT_EQ(used["train"], split["train"]);
+  EXPECT_EQ(used["val"], split["val"]);
+  EXPECT_EQ(sq::read_json_file(dir + "/run/config.json")["split_file"], c.split_file);
+  EXPECT_EQ(sq::samples_for_split(ds, dir + "/run/best.pt", "val").size(), 4u);
+  fs::remove_all(dir);
+}
+
 TEST(Trainer, ResumeWithoutRunIsAnError) {
   sq::TrainConfig c;
   c.out = (fs::temp_directory_path() / "sq_trainer_nothing").string();
