@@ -1,5 +1,6 @@
 #include "quant/bitwidth_config.h"
 
+#include <filesystem>
 #include <regex>
 #include <set>
 #include <sstream>
@@ -81,8 +82,10 @@ BitWidthConfig BitWidthConfig::preset(const std::string& name, const LayerTable&
 }
 
 BitWidthConfig BitWidthConfig::load(const std::string& name_or_path, const LayerTable& table) {
+  // A bare name is a preset unless a file of that name is here (a directory named like a
+  // preset, e.g. a run called int8, is not a config).
   if (name_or_path.find('/') == std::string::npos && name_or_path.find(".json") == std::string::npos &&
-      !file_exists(name_or_path))
+      !std::filesystem::is_regular_file(name_or_path))
     return preset(name_or_path, table);
   return from_json(read_json_file(name_or_path), table, name_or_path);
 }

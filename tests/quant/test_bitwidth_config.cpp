@@ -1,7 +1,10 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <array>
+#include <filesystem>
 #include <vector>
 
 #include "quant/bitwidth_config.h"
@@ -111,6 +114,19 @@ TEST(BitWidthConfig, ScaleModeKeysAreValidatedAndRoundTrip) {
   j["binary_scale"] = 0.1;
   EXPECT_THAT(error_of([&] { sq::BitWidthConfig::from_json(j, table(), "cfg.json"); }),
               AllOf(HasSubstr("binary_scale 0.1"), HasSubstr("mean, const")));
+}
+
+TEST(BitWidthConfig, ADirectoryNamedLikeAPresetDoesNotShadowIt) {
+  // A run directory called int8 in the working directory (train --out int8) is no config.
+  const auto table = sq::LayerTable::build(sq::ModelConfig{});
+  const auto here = std::filesystem::current_path();
+  const auto tmp = std::filesystem::temp_directory_path() / ("sq_preset_dir_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(tmp / "int8");
+  std::filesystem::current_path(tmp);
+  const auto c = sq::BitWidthConfig::load("int8", table);
+  std::filesystem::current_path(here);
+  std::filesystem::remove_all(tmp);
+  EXPECT_EQ(c.to_json(), sq::BitWidthConfig::preset("int8", table).to_json());
 }
 
 TEST(BitWidthConfig, NotJsonFileNamesIt) {
