@@ -103,6 +103,18 @@ void adapt_threads() {
   g.last_own = own;
 }
 
+FixedThreads::FixedThreads() : was_active_(governor().active) {
+  Governor& g = governor();
+  g.active = false;
+  if (was_active_ && g.current != g.base) at::set_num_threads(g.base);
+}
+
+FixedThreads::~FixedThreads() {
+  Governor& g = governor();
+  g.active = was_active_;
+  if (was_active_ && g.current != g.base) at::set_num_threads(g.current);
+}
+
 bool threads_adapt() { return governor().active; }
 int governed_threads() { return governor().current; }
 

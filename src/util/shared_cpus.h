@@ -24,6 +24,20 @@ namespace sq {
 void govern_threads(const ThreadChoice& base);
 // At a loop boundary, on the thread that set the threads.
 void adapt_threads();
+// While one is alive: the base count of threads and no adapting. For evaluations whose
+// float results must be equal from one stage to the next (the study's Table I rows of
+// one model through different engines): another thread count reorders the heads' sums.
+class FixedThreads {
+ public:
+  FixedThreads();
+  ~FixedThreads();
+  FixedThreads(const FixedThreads&) = delete;
+  FixedThreads& operator=(const FixedThreads&) = delete;
+
+ private:
+  bool was_active_;
+};
+
 // Whether the threads adapt now, and how many there are (for messages and tests).
 bool threads_adapt();
 int governed_threads();

@@ -4,6 +4,7 @@
 // taskset, OMP_NUM_THREADS, SLURM_CPUS_PER_TASK and --threads.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <ATen/Parallel.h>
 #include <sched.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -280,6 +281,18 @@ TEST(SharedCpus, ABusyNeighbourLowersTheThreads) {
     sq::adapt_threads();
     lowest = std::min(lowest, sq::governed_threads());
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  if (lowest < base.threads) {
+    {  // Evaluations that must agree to the last digit run on the chosen count, unadapted.
+      const sq::FixedThreads fixed;
+      EXPECT_EQ(at::get_num_threads(), base.threads);
+      EXPECT_FALSE(sq::threads_adapt());
+      std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+      sq::adapt_threads();
+      EXPECT_EQ(at::get_num_threads(), base.threads);
+    }
+    EXPECT_TRUE(sq::threads_adapt());
+    EXPECT_EQ(at::get_num_threads(), sq::governed_threads());
   }
   ::kill(burner, SIGKILL);
   ::waitpid(burner, nullptr, 0);
