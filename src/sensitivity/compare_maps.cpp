@@ -154,16 +154,8 @@ std::vector<Sample> prepare_splits(const CompareMapsConfig& c, const Dataset& ds
 // Each image's ESA score (e_q in rad + e_t / ||t||) of a checkpoint, in `samples` order.
 std::vector<double> image_scores(const std::string& ckpt, const std::vector<Sample>& samples, const Camera& camera,
                                  const TrainConfig& t, PoseMetrics* metrics) {
-  LoadedCheckpoint loaded = load_checkpoint(ckpt);
-  LoaderOptions lo;
-  lo.batch_size = t.batch;
-  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
-  lo.workers = t.workers;
-  DataLoader loader(samples, camera, lo);
-  const torch::Device device = parse_device(t.device);
-  loaded.model->to(device);
   std::vector<Prediction> predictions;
-  *metrics = evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, &predictions);
+  *metrics = evaluate_checkpoint(ckpt, samples, camera, {t.batch, t.workers, t.device}, &predictions);
   std::map<std::string, const Pose*> by_name;
   for (const auto& p : predictions) by_name[p.filename] = &p.pose;
   std::vector<double> scores;

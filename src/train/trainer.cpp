@@ -275,6 +275,20 @@ MetricsAccumulator accumulate_metrics(MobileURSONet& model, DataLoader& loader, 
 
 }  // namespace
 
+PoseMetrics evaluate_checkpoint(const std::string& path, const std::vector<Sample>& samples, const Camera& camera,
+                                const CheckpointEvalOptions& how, std::vector<Prediction>* predictions,
+                                const BackboneFn& backbone) {
+  LoadedCheckpoint loaded = load_checkpoint(path);
+  LoaderOptions lo;
+  lo.batch_size = how.batch;
+  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
+  lo.workers = how.workers;
+  DataLoader loader(samples, camera, lo);
+  const torch::Device device = parse_device(how.device);
+  loaded.model->to(device);
+  return evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, predictions, backbone);
+}
+
 PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
                      const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
   return accumulate_metrics(model, loader, bins, device, predictions, backbone).result();

@@ -108,6 +108,17 @@ PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const Orientation
                      const torch::Device& device, std::vector<Prediction>* predictions = nullptr,
                      const BackboneFn& backbone = {});
 
+// A checkpoint's evaluate() on `samples` at its own input size and orientation bins,
+// batch, workers and device as given.
+struct CheckpointEvalOptions {
+  int batch = 16;
+  int workers = -1;  // -1: from the process's CPUs
+  std::string device = "cpu";
+};
+PoseMetrics evaluate_checkpoint(const std::string& path, const std::vector<Sample>& samples, const Camera& camera,
+                                const CheckpointEvalOptions& how, std::vector<Prediction>* predictions = nullptr,
+                                const BackboneFn& backbone = {});
+
 // QAT: sets every activation quantizer's scale from the first `steps` batches (float
 // forward, batch norm on batch statistics as in training; the running statistics are
 // left as they were), by `how` (quant/act_quantizer.h). Returns how many.
