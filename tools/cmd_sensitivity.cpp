@@ -19,12 +19,17 @@ int run(int argc, char** argv) {
                      "plus one baseline run. One JSON line per finished run in OUT/results.jsonl; restarts skip them.");
   o.add_options()
     ("out", "sweep directory (shared by all shards)", cxxopts::value<std::string>())
-    ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training) or hessian "
-               "(HAWQ-V2 trace x quantization error)", cxxopts::value<std::string>()->default_value("qat"))
-    ("probe", "weight:B (1 = binarized) or act:B", cxxopts::value<std::string>()->default_value("weight:1"))
+    ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training), hessian "
+               "(HAWQ-V2 trace x quantization error) or hessian-int8 (the trace on the int8 QAT model x the error "
+               "batch norm cannot absorb)", cxxopts::value<std::string>()->default_value("qat"))
+    ("probe", "weight:B (1 = binarized) or act:B; several, e.g. weight:1,2,4 (every layer at each: per-bit probes)",
+     cxxopts::value<std::string>()->default_value("weight:1"))
+    ("repeat", "R > 0: measure the layers again with seed + R (hessian: other batches and vectors), the test-retest "
+               "that merge reports as the method's reliability", cxxopts::value<int>()->default_value("0"))
     ("baseline-repeats", "baseline runs with seeds seed, seed+1, ...: their spread is the noise",
      cxxopts::value<int>()->default_value("2"))
-    ("ptq-images", "ptq: batch-norm re-estimation images", cxxopts::value<int>()->default_value("256"))
+    ("ptq-images", "ptq: batch-norm re-estimation images (0: none, the probe's raw effect with the trained statistics)",
+     cxxopts::value<int>()->default_value("256"))
     ("hessian-samples", "hessian: Hutchinson samples (one batch and Rademacher vector each)",
      cxxopts::value<int>()->default_value("32"))
     ("base", "base bit-width config", cxxopts::value<std::string>()->default_value("int8"))
@@ -41,7 +46,8 @@ int run(int argc, char** argv) {
   read_qat_run_options(r, t);
   c.out = r["out"].as<std::string>();
   c.init = t.init;
-  c.probe = Probe::parse(r["probe"].as<std::string>());
+  c.probes = parse_probe_list(r["probe"].as<std::string>());
+  c.repeat = r["repeat"].as<int>();
   c.method = parse_sweep_method(r["method"].as<std::string>());
   c.baseline_repeats = r["baseline-repeats"].as<int>();
   c.ptq_images = r["ptq-images"].as<int>();
@@ -58,13 +64,21 @@ int run(int argc, char** argv) {
 }
 
 std::string dir_argument(const char* what, int argc, char** argv, cxxopts::Options& o, cxxopts::ParseResult& r) {
-  o.add_options()("dir", "sweep directory", cxxopts::value<std::string>());
+  o.add_options()("dir", "sweep directory", cxxopts::value<std::string>())
+    ("top-k", "report.md: Spearman@top-k over the union of two rankings' top k layers",
+     cxxopts::value<int>()->default_value(std::to_string(kDefaultTopK)));
   o.parse_positional({"dir"});
   if (!parse_or_help(o, argc, argv, r)) return "";
   require(r, "dir");
   const std::string dir = r["dir"].as<std::string>();
   SQ_CHECK(file_exists(results_path(dir)), "sensitivity " << what << ": '" << results_path(dir) << "' does not exist");
   return dir;
+}
+
+int top_k(const cxxopts::ParseResult& r) {
+  const int k = r["top-k"].as<int>();
+  SQ_CHECK(k >= 3, "--top-k " << k << ": at least 3 (a rank correlation needs three layers)");
+  return k;
 }
 
 int merge(int argc, char** argv) {
@@ -74,7 +88,7 @@ int merge(int argc, char** argv) {
   if (dir.empty()) return 0;
   const auto rows = read_sweep_results(dir);
   write_sweep_csv(join_path(dir, "results.csv"), rows);
-  write_sweep_report(join_path(dir, "report.md"), rows);
+  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r));
   std::printf("wrote %zu rows to %s and the ranking to %s\n", rows.size(), join_path(dir, "results.csv").c_str(),
               join_path(dir, "report.md").c_str());
   return 0;
@@ -88,7 +102,7 @@ int plot(int argc, char** argv) {
   if (dir.empty()) return 0;
   const auto rows = read_sweep_results(dir);
   for (const auto& p : plot_sweep(dir, rows)) std::printf("wrote %s\n", p.c_str());
-  write_sweep_report(join_path(dir, "report.md"), rows);
+  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r));
   std::printf("wrote %s\n", join_path(dir, "report.md").c_str());
   return 0;
 }

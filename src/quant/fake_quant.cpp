@@ -235,10 +235,21 @@ torch::Tensor channel_view(const torch::Tensor& scale, const torch::Tensor& w) {
 // Rounds with a straight-through gradient.
 torch::Tensor round_ste(const torch::Tensor& v) { return v + (torch::round(v) - v).detach(); }
 
+thread_local bool twice_differentiable = false;
+
 }  // namespace
+
+TwiceDifferentiableQuant::TwiceDifferentiableQuant() : previous_(twice_differentiable) { twice_differentiable = true; }
+TwiceDifferentiableQuant::~TwiceDifferentiableQuant() { twice_differentiable = previous_; }
+bool TwiceDifferentiableQuant::active() { return twice_differentiable; }
 
 torch::Tensor fake_quant_per_tensor(const torch::Tensor& x, const torch::Tensor& scale, IntRange range) {
   SQ_CHECK(scale.numel() == 1, "per-tensor fake quantization wants one scale, got " << scale.sizes());
+  if (twice_differentiable) {
+    // Clamp before rounding: the gradient passes on [qmin, qmax], as the fused kernel's.
+    const auto s = scale.reshape({}).to(x.scalar_type());
+    return round_ste(torch::clamp(x / s, range.qmin, range.qmax)) * s;
+  }
   return PerTensorFakeQuant::apply(x, scale.reshape({}), range.qmin, range.qmax);
 }
 
@@ -248,7 +259,8 @@ torch::Tensor fake_quant_per_channel(const torch::Tensor& w, const torch::Tensor
 }
 
 torch::Tensor fake_quant_per_channel_stats(const torch::Tensor& w, IntRange range, double min_scale) {
-  if (w.device().is_cpu() && w.scalar_type() == torch::kFloat && w.is_contiguous() && w.dim() >= 1 && w.numel() > 0)
+  if (!twice_differentiable && w.device().is_cpu() && w.scalar_type() == torch::kFloat && w.is_contiguous() &&
+      w.dim() >= 1 && w.numel() > 0)
     return StatsWeightFakeQuant::apply(w, range.qmin, range.qmax, min_scale);
   const auto s = std::get<0>(w.abs().flatten(1).max(1)).clamp_min(min_scale) / static_cast<double>(range.qmax);
   return fake_quant_per_channel(w, s, range);

@@ -14,6 +14,23 @@
 namespace sq {
 
 
+// While one is alive on this thread, every fake quantizer below is built from plain
+// libtorch ops with straight-through rounding: the same values and first derivatives as
+// the fused kernels, and a backward that is itself differentiable, so Hessian-vector
+// products by double backward see through the quantizers (sensitivity/methods.h). The
+// fused kernels' backward is not differentiable.
+class TwiceDifferentiableQuant {
+ public:
+  TwiceDifferentiableQuant();
+  ~TwiceDifferentiableQuant();
+  TwiceDifferentiableQuant(const TwiceDifferentiableQuant&) = delete;
+  TwiceDifferentiableQuant& operator=(const TwiceDifferentiableQuant&) = delete;
+  static bool active();
+
+ private:
+  bool previous_;
+};
+
 // Per-tensor fake quantization with a 0-dim `scale`. One fused pass forward and one
 // backward (gradient to x and to the scale) for contiguous float32 CPU tensors; other
 // tensors take the same math as plain libtorch ops.

@@ -7,6 +7,7 @@
 #include <numeric>
 #include <sstream>
 
+#include "sensitivity/ranking.h"
 #include "util/error.h"
 
 namespace sq {
@@ -51,7 +52,8 @@ std::vector<LayerCost> layer_costs(const std::vector<SweepRow>& rows, const Laye
   std::vector<LayerCost> costs(table.layers().size());
   for (const auto& l : table.layers()) costs[l.index].params = l.params;
   if (noise) *noise = baselines.empty() ? 0.0 : sample_std(baselines.begin()->second);
-  for (const auto& r : rows) {
+  // Repeats of a layer's measurement (a test-retest) count as their mean.
+  for (const auto& r : mean_over_repeats(rows)) {
     if (r.method != name || r.is_baseline()) continue;
     SQ_CHECK(r.layer < static_cast<int>(costs.size()),
              "sweep row for layer " << r.layer << " is outside the model's " << costs.size() << " layers");
@@ -60,8 +62,8 @@ std::vector<LayerCost> layer_costs(const std::vector<SweepRow>& rows, const Laye
                                     << " (another width?)");
     const Probe probe = Probe::parse(r.probe);
     LayerCost& c = costs[r.layer];
-    if (method == SweepMethod::Hessian) {
-      SQ_CHECK(!r.predicted_delta.empty(), "hessian sweep row for layer " << r.layer << " has no predicted_delta");
+    if (predicts_loss(method)) {
+      SQ_CHECK(!r.predicted_delta.empty(), name << " sweep row for layer " << r.layer << " has no predicted_delta");
       const double at_probe = r.predicted_delta.count(probe.bits) ? r.predicted_delta.at(probe.bits) : 0.0;
       for (const auto& [bits, d] : r.predicted_delta)
         put(c.delta_at, c.sigma_at, bits, d, at_probe > 0 ? r.delta_std * d / at_probe : r.delta_std);
@@ -70,8 +72,8 @@ std::vector<LayerCost> layer_costs(const std::vector<SweepRow>& rows, const Laye
     SQ_CHECK(baselines.count(r.base), "the " << name << " sweep has no baseline row for base '" << r.base
                                              << "' (run sensitivity run --method " << name << " on shard 0)");
     const auto& b = baselines.at(r.base);
-    // One run against the mean of the baselines: sigma sqrt(1 + 1/R).
-    const double sigma = sample_std(b) * std::sqrt(1.0 + 1.0 / b.size());
+    // The mean of R runs against the mean of B baselines: sigma sqrt(1/R + 1/B).
+    const double sigma = sample_std(b) * std::sqrt(1.0 / r.merged_repeats + 1.0 / b.size());
     const double delta = std::max(0.0, r.esa_score - mean_of(b));
     if (probe.kind == Probe::Kind::Weight) put(c.delta_at, c.sigma_at, probe.bits, delta, sigma);
     else put(c.act_delta_at, c.act_sigma_at, probe.bits, delta, sigma);

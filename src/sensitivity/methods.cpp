@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "quant/fake_quant.h"
 #include "quant/module_index.h"
 #include "quant/quant_backbone.h"
 #include "quant/quantized_ursonet.h"
@@ -108,6 +109,21 @@ std::vector<std::vector<double>> hutchinson_samples(const std::function<torch::T
   return out;
 }
 
+// The int8 model every probe (and hessian-int8) starts from: the checkpoint's weights and
+// quantizer states, or a Float32 init calibrated to int8 first, as QAT would.
+MobileURSONet quantized_reference(const EstimatorConfig& c, const BitWidthConfig& base, const Dataset& ds,
+                                  const Split& split, const ModelConfig& model, const torch::Device& device) {
+  LoadedCheckpoint init = load_checkpoint(c.init);
+  MobileURSONet ref = make_ursonet(model, base);
+  const bool scales = copy_weights(ref, init.model, c.init, QuantizerStates::Always);
+  ref->to(device);
+  if (!scales) {
+    DataLoader calib(split.train, ds.camera, loader_options(c, model, false, c.split_seed));
+    calibrate_quantizers(ref, calib, c.calib_steps, device);
+  }
+  return ref;
+}
+
 struct PtqProbe::Impl {
   EstimatorConfig c;
   Dataset ds;
@@ -124,15 +140,8 @@ PtqProbe::PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base) : impl_
   m.ds = open_dataset(c.data);
   m.split = make_split(m.ds, c.split_seed);
   m.device = parse_device(c.device);
-  LoadedCheckpoint init = load_checkpoint(c.init);
-  m.model = model_of(c, init.meta);
-  m.reference = make_ursonet(m.model, base);
-  const bool scales = copy_weights(m.reference, init.model, c.init, QuantizerStates::Always);
-  m.reference->to(m.device);
-  if (!scales) {  // a Float32 init: calibrate the int8 model first, as QAT would
-    DataLoader calib(m.split.train, m.ds.camera, loader_options(c, m.model, false, c.split_seed));
-    calibrate_quantizers(m.reference, calib, c.calib_steps, m.device);
-  }
+  m.model = model_of(c, read_checkpoint_meta(c.init));
+  m.reference = quantized_reference(c, base, m.ds, m.split, m.model, m.device);
   m.val = std::make_unique<DataLoader>(m.split.val, m.ds.camera, loader_options(c, m.model, false, 0));
 }
 
@@ -157,7 +166,7 @@ SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
   }
   DataLoader subset(m.split.train, m.ds.camera,
                     loader_options(m.c, m.model, true, m.c.split_seed + 7919 * (row.repeat + 1)));
-  reestimate_batch_norm(model, subset, m.c.ptq_images, m.device);
+  if (m.c.ptq_images > 0) reestimate_batch_norm(model, subset, m.c.ptq_images, m.device);
   const OrientationBins bins(m.model.ori_bins);
   fill_metrics(row, evaluate(model, *m.val, bins, m.device));
   row.val_loss = validation_loss(model, *m.val, bins, m.device);
@@ -166,18 +175,44 @@ SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
   return row;
 }
 
-std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, const std::vector<int>& layers, int probe_bits,
-                                   const std::string& base, SweepRow* baseline) {
+double quantization_error(const torch::Tensor& w, int bits, bool rescaled) {
+  torch::NoGradGuard no_grad;
+  const int64_t channels = w.size(0);
+  if (!rescaled) {
+    WeightQuantizerImpl q(WeightQuantOptions{bits}, channels);
+    return (q.forward(w) - w).pow(2).sum().item<double>();
+  }
+  // From the int8 point to alpha_c Q_b(W_c) with the best alpha_c per output channel
+  // (the rescale batch norm absorbs): ||r||^2 - (r.q)^2 / ||q||^2 per channel.
+  WeightQuantizerImpl q8(WeightQuantOptions{8}, channels), qb(WeightQuantOptions{bits}, channels);
+  const auto r = q8.forward(w).reshape({channels, -1}).to(torch::kDouble);
+  const auto q = qb.forward(w).reshape({channels, -1}).to(torch::kDouble);
+  const auto rr = r.pow(2).sum(1), rq = (r * q).sum(1), qq = q.pow(2).sum(1);
+  const auto left = torch::where(qq > 0, rr - rq.pow(2) / qq.clamp_min(1e-300), rr).clamp_min(0);
+  return left.sum().item<double>();
+}
+
+std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, SweepMethod method, const std::vector<int>& layers,
+                                   int probe_bits, const std::string& base, int repeat, SweepRow* baseline) {
+  SQ_CHECK(predicts_loss(method), "hessian_rows: method " << sweep_method_name(method) << " is not a Hessian method");
   SQ_CHECK(c.hessian_samples >= 2, "--hessian-samples " << c.hessian_samples << ": at least 2 (the standard error needs two)");
+  const bool int8 = method == SweepMethod::HessianInt8;
   const Dataset ds = open_dataset(c.data);
   const Split split = make_split(ds, c.split_seed);
   const torch::Device device = parse_device(c.device);
-  LoadedCheckpoint init = load_checkpoint(c.init);
-  const ModelConfig mc = model_of(c, init.meta);
-  MobileURSONet model(mc);  // Float32: the Hessian of the unquantized loss, as HAWQ's
-  copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits);
-  model->to(device);
+  const ModelConfig mc = model_of(c, read_checkpoint_meta(c.init));
+  MobileURSONet model{nullptr};
+  if (int8) {
+    model = quantized_reference(c, BitWidthConfig::load(base, LayerTable::build(mc)), ds, split, mc, device);
+  } else {  // Float32: the Hessian of the unquantized loss, as HAWQ's
+    LoadedCheckpoint init = load_checkpoint(c.init);
+    model = MobileURSONet(mc);
+    copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits);
+    model->to(device);
+  }
   model->eval();
+  // The fake quantizers as libtorch ops, so that double backward passes through them.
+  TwiceDifferentiableQuant differentiable;
   const LayerTable& table = model->table();
   std::vector<torch::Tensor> weights;
   const auto params = model->named_parameters(true);  // find() points into this dict: keep it alive
@@ -187,8 +222,9 @@ std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, const std::vector<i
     weights.push_back(*w);
   }
   const OrientationBins bins(mc.ori_bins);
-  DataLoader loader(split.train, ds.camera, loader_options(c, mc, true, c.split_seed + 104729));
-  torch::manual_seed(c.split_seed);
+  // Repeat r draws other batches and other Rademacher vectors (repeat 0 as it always was).
+  DataLoader loader(split.train, ds.camera, loader_options(c, mc, true, c.split_seed + 104729 + 7919 * repeat));
+  torch::manual_seed(c.split_seed + repeat);
   int epoch = 0;
   auto batch_loss = [&] {
     Batch b;
@@ -217,10 +253,10 @@ std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, const std::vector<i
     r.macs = l.macs;
     r.probe = "weight:" + std::to_string(probe_bits);
     r.base = base;
-    r.method = sweep_method_name(SweepMethod::Hessian);
+    r.method = sweep_method_name(method);
+    r.repeat = repeat;
     for (int bits = 1; bits <= 8; ++bits) {
-      WeightQuantizerImpl q(WeightQuantOptions{bits}, l.cout);
-      const double err = (q.forward(weights[li]) - weights[li]).pow(2).sum().item<double>();
+      const double err = quantization_error(weights[li], bits, int8);
       r.predicted_delta[bits] = per_weight * err;
       if (bits == probe_bits) r.delta_std = per_weight_se * err;
     }
@@ -229,7 +265,7 @@ std::vector<SweepRow> hessian_rows(const EstimatorConfig& c, const std::vector<i
   }
   if (baseline) {
     DataLoader val(split.val, ds.camera, loader_options(c, mc, false, 0));
-    baseline->method = sweep_method_name(SweepMethod::Hessian);
+    baseline->method = sweep_method_name(method);
     baseline->base = base;
     fill_metrics(*baseline, evaluate(model, val, bins, device));
     baseline->val_loss = validation_loss(model, val, bins, device);

@@ -33,7 +33,7 @@ std::string fmt_number(double v) {
 // predicted loss increase at the probe (hessian, no baseline).
 void plot_one(const std::string& path, const std::string& title, const std::string& xlabel,
               const std::vector<SweepRow>& rows, double (*x_of)(const SweepRow&), bool log_x) {
-  const bool hessian = !rows.empty() && rows.front().method == sweep_method_name(SweepMethod::Hessian);
+  const bool hessian = !rows.empty() && predicts_loss(rows.front().method);
   auto y_of = [hessian](const SweepRow& r) {
     if (!hessian) return r.esa_score;
     const auto it = r.predicted_delta.find(Probe::parse(r.probe).bits);
@@ -129,7 +129,7 @@ void plot_one(const std::string& path, const std::string& title, const std::stri
 std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<SweepRow>& rows) {
   SQ_CHECK(!rows.empty(), "sensitivity plot: '" << results_path(dir) << "' has no rows");
   std::vector<std::string> paths;
-  for (SweepMethod m : {SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian}) {
+  for (SweepMethod m : all_sweep_methods()) {
     std::vector<SweepRow> mine;
     for (const auto& r : rows)
       if (r.method == sweep_method_name(m)) mine.push_back(r);
@@ -137,7 +137,7 @@ std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<Sw
     // The paper's method keeps the figure names it always had.
     const std::string prefix = m == SweepMethod::Qat ? "" : std::string(sweep_method_name(m)) + "_";
     const std::string how = std::string(" (") + sweep_method_name(m) + ")";
-    const std::string y = m == SweepMethod::Hessian ? "Sensitivity: predicted loss increase" : "Sensitivity: ESA score";
+    const std::string y = predicts_loss(m) ? "Sensitivity: predicted loss increase" : "Sensitivity: ESA score";
     paths.push_back(join_path(dir, prefix + "esa_vs_index.png"));
     plot_one(paths.back(), y + " with one layer probed" + how, "layer index", mine,
              [](const SweepRow& r) { return static_cast<double>(r.layer); }, false);
@@ -151,46 +151,138 @@ std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<Sw
   return paths;
 }
 
-void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows) {
-  const auto rankings = rank_methods(rows);
-  std::ostringstream os;
-  os << "# Layer sensitivity\n\n";
-  char buf[320];
+namespace {
+
+std::string fmt_rho(double v) {
+  if (std::isnan(v)) return "-";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", v);
+  return b;
+}
+
+void method_tables(std::ostringstream& os, const std::vector<MethodRanking>& rankings) {
+  char buf[360];
   for (const auto& m : rankings) {
-    const bool hessian = m.method == sweep_method_name(SweepMethod::Hessian);
+    const bool hessian = predicts_loss(m.method);
     os << "## Method " << m.method << "\n\n";
-    if (hessian) {
-      os << "Predicted loss increase at the probe: Tr(H) / n x ||Q(W) - W||^2 (HAWQ-V2), +- the Hutchinson "
-            "standard error; most sensitive first.\n\n";
+    if (m.method == sweep_method_name(SweepMethod::Hessian)) {
+      os << "Predicted loss increase at the probe: Tr(H) / n x ||Q(W) - W||^2 (HAWQ-V2, the Float32 model), +- the "
+            "Hutchinson standard error; most sensitive first.\n\n";
+    } else if (hessian) {
+      os << "Predicted loss increase at the probe: Tr(H) / n x the error left after the per-channel rescale batch norm "
+            "absorbs, min_a ||a Q_b(W_c) - Q_8(W_c)||^2, with the Hessian of the int8 QAT model (fake quantizers "
+            "straight through), +- the Hutchinson standard error; most sensitive first.\n\n";
     } else {
       os << "Baseline ESA";
       for (double b : m.baselines) os << " " << fmt_number(b);
       if (m.baselines.size() >= 2) os << " (seed spread " << fmt_number(m.spread) << ")";
-      os << ". Layers ranked by the ESA their probe costs (run ESA - mean baseline ESA); a delta not above its "
-            "sigma (the spread x sqrt(1 + 1/repeats)) is noise.\n\n";
+      os << ". Layers ranked by the ESA their probe costs (mean run ESA over the R repeats - mean baseline ESA); a "
+            "delta not above its sigma (the spread x sqrt(1/R + 1/baselines)) is noise.\n\n";
     }
-    os << "| rank | layer | name | role | params | MACs | probe | " << (hessian ? "val loss" : "ESA")
-       << " | delta | sigma | above noise |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+    os << "| rank | layer | name | role | params | MACs | probe | R | " << (hessian ? "val loss" : "ESA")
+       << " | delta | sigma | above noise |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     int rank = 1;
     for (const auto& l : m.layers) {
-      const SweepRow& r = *l.row;
-      std::snprintf(buf, sizeof buf, "| %d | %d | %s | %s | %lld | %lld | %s | %.4f | %+.4g | %.4g | %s |\n", rank++,
+      const SweepRow& r = l.row;
+      std::snprintf(buf, sizeof buf, "| %d | %d | %s | %s | %lld | %lld | %s | %d | %.4f | %+.4g | %.4g | %s |\n", rank++,
                     r.layer, r.name.c_str(), r.role.c_str(), static_cast<long long>(r.params),
-                    static_cast<long long>(r.macs), r.probe.c_str(), hessian ? r.val_loss : r.esa_score, l.delta, l.sigma,
-                    l.delta > l.sigma ? "yes" : "no");
+                    static_cast<long long>(r.macs), r.probe.c_str(), r.merged_repeats,
+                    hessian ? r.val_loss : r.esa_score, l.delta, l.sigma, l.delta > l.sigma ? "yes" : "no");
       os << buf;
     }
     os << "\n";
   }
-  const auto agreements = method_agreements(rankings);
-  os << "## Agreement between methods\n\n";
-  if (agreements.empty()) os << "(no two methods measured 3 or more of the same layers with the same probe)\n";
-  else os << "| methods | probe | layers | Spearman rho |\n|---|---|---|---|\n";
-  for (const auto& a : agreements) {
-    std::snprintf(buf, sizeof buf, "| %s vs %s | %s | %d | %.2f |\n", a.a.c_str(), a.b.c_str(), a.probe.c_str(), a.layers,
-                  a.rho);
-    os << buf;
+}
+
+void reliability_tables(std::ostringstream& os, const std::vector<MethodRanking>& rankings, int top_k) {
+  const auto reliabilities = test_retest(rankings, top_k);
+  os << "## Test-retest reliability\n\n"
+        "Spearman rho between two repeats of a method with different seeds (qat: training order and augmentation; "
+        "ptq: the batch-norm re-estimation images; hessian: the batches and Rademacher vectors), over every layer "
+        "both measured and over the union of each repeat's top "
+     << top_k << " (the layers an allocation gives more bits). A method agrees with another at most sqrt(r_a r_b).\n\n";
+  if (reliabilities.empty()) {
+    os << "(no method measured the same layers twice: `sensitivity run --repeat 1`)\n\n";
+  } else {
+    os << "| method | probe | repeats | layers | Spearman rho | Spearman@top-" << top_k << " |\n|---|---|---|---|---|---|\n";
+    for (const auto& r : reliabilities)
+      os << "| " << r.method << " | " << r.probe << " | " << r.repeat_a << " vs " << r.repeat_b << " | " << r.layers
+         << " | " << fmt_rho(r.rho) << " | " << fmt_rho(r.rho_top) << " |\n";
+    os << "\n";
   }
+  const auto agreements = method_agreements(rankings, top_k, reliabilities);
+  os << "## Agreement between methods\n\n";
+  if (agreements.empty()) {
+    os << "(no two methods measured 3 or more of the same layers with the same probe)\n\n";
+    return;
+  }
+  os << "Spearman rho over the layers both measured (the mean over repeats), over the union of their top " << top_k
+     << ", and the ceiling sqrt(r_a r_b) their test-retest reliabilities allow.\n\n"
+     << "| methods | probe | layers | Spearman rho | Spearman@top-" << top_k << " | ceiling |\n|---|---|---|---|---|---|\n";
+  for (const auto& a : agreements)
+    os << "| " << a.a << " vs " << a.b << " | " << a.probe << " | " << a.layers << " | " << fmt_rho(a.rho) << " | "
+       << fmt_rho(a.rho_top) << " | " << fmt_rho(a.ceiling) << " |\n";
+  os << "\n";
+}
+
+void per_bit_tables(std::ostringstream& os, const std::vector<SweepRow>& rows) {
+  const auto checks = per_bit_checks(rows);
+  if (checks.empty()) return;
+  os << "## Hessian predictions against measured per-bit drops\n\n"
+        "The layers ptq probed at two or more weight bit widths: the measured validation-loss increase (probe - mean "
+        "ptq baseline, batch norm re-estimated) against each Hessian method's predicted increase at the same bits.\n\n"
+        "| method | layers | points | Spearman rho (all points) | Spearman over layers, per bit width | median "
+        "predicted / measured |\n|---|---|---|---|---|---|\n";
+  std::map<std::pair<int, int>, std::map<std::string, double>> predicted;  // (layer, bits) -> method -> prediction
+  std::map<std::pair<int, int>, double> measured;
+  for (const auto& c : checks) {
+    os << "| " << c.method << " | " << c.layers << " | " << c.points.size() << " | " << fmt_rho(c.rho) << " | ";
+    bool first = true;
+    for (const auto& [bits, rho] : c.rho_at_bits) {
+      os << (first ? "" : ", ") << bits << " bits " << fmt_rho(rho);
+      first = false;
+    }
+    if (first) os << "-";
+    char ratio[32];
+    std::snprintf(ratio, sizeof ratio, "%.3g", c.median_ratio);
+    os << " | " << (std::isnan(c.median_ratio) ? "-" : ratio) << " |\n";
+    for (const auto& p : c.points) {
+      predicted[{p.layer, p.bits}][c.method] = p.predicted;
+      measured[{p.layer, p.bits}] = p.measured;
+    }
+  }
+  os << "\n| layer | weight bits | measured | ";
+  for (const auto& c : checks) os << c.method << " | ";
+  os << "\n|---|---|---|";
+  for (size_t i = 0; i < checks.size(); ++i) os << "---|";
+  os << "\n";
+  char buf[64];
+  for (const auto& [key, m] : measured) {
+    std::snprintf(buf, sizeof buf, "%+.4g", m);
+    os << "| " << key.first << " | " << key.second << " | " << buf << " | ";
+    for (const auto& c : checks) {
+      const auto& p = predicted[key];
+      if (const auto it = p.find(c.method); it != p.end()) {
+        std::snprintf(buf, sizeof buf, "%.4g", it->second);
+        os << buf << " | ";
+      } else {
+        os << "- | ";
+      }
+    }
+    os << "\n";
+  }
+  os << "\n";
+}
+
+}  // namespace
+
+void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows, int top_k) {
+  const auto rankings = rank_methods(rows);
+  std::ostringstream os;
+  os << "# Layer sensitivity\n\n";
+  method_tables(os, rankings);
+  reliability_tables(os, rankings, top_k);
+  per_bit_tables(os, rows);
   write_file_atomic(path, os.str());
 }
 

@@ -42,15 +42,26 @@ const char* sweep_method_name(SweepMethod m) {
     case SweepMethod::Qat: return "qat";
     case SweepMethod::Ptq: return "ptq";
     case SweepMethod::Hessian: return "hessian";
+    case SweepMethod::HessianInt8: return "hessian-int8";
   }
   return "?";
 }
 
+const std::vector<SweepMethod>& all_sweep_methods() {
+  static const std::vector<SweepMethod> all{SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian,
+                                            SweepMethod::HessianInt8};
+  return all;
+}
+
+bool predicts_loss(SweepMethod m) { return m == SweepMethod::Hessian || m == SweepMethod::HessianInt8; }
+bool predicts_loss(const std::string& method_name) { return predicts_loss(parse_sweep_method(method_name)); }
+
 SweepMethod parse_sweep_method(const std::string& text) {
-  for (SweepMethod m : {SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian})
+  for (SweepMethod m : all_sweep_methods())
     if (text == sweep_method_name(m)) return m;
   SQ_FAIL("--method '" << text << "': allowed: qat (probe + QAT fine-tuning, the paper's), ptq (probe + batch-norm "
-                                  "re-estimation, no training), hessian (HAWQ-V2 trace x quantization error)");
+                                  "re-estimation, no training), hessian (HAWQ-V2 trace x quantization error), "
+                                  "hessian-int8 (the trace on the int8 QAT model x the error batch norm cannot absorb)");
 }
 
 std::string SweepRow::key() const {

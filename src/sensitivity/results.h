@@ -23,11 +23,18 @@ struct Probe {
 // How a row measured its layer's sensitivity (sensitivity/methods.h):
 //   qat      the paper's: probe the layer, QAT fine-tune, ESA on the validation split;
 //   ptq      probe the layer of the int8 model, re-estimate batch norm, evaluate (no training);
-//   hessian  HAWQ-V2: Hutchinson trace of the loss Hessian of the layer's weights times
-//            the weights' quantization error, a predicted loss increase per bit width.
-enum class SweepMethod { Qat, Ptq, Hessian };
+//   hessian  HAWQ-V2 as published: Hutchinson trace of the Float32 loss Hessian of the
+//            layer's weights times the weights' quantization error ||Q_b(W) - W||^2, a
+//            predicted loss increase per bit width;
+//   hessian-int8  the same on the int8 QAT model (its fake quantizers on), with the error
+//            left after the per-channel rescale that batch norm absorbs.
+enum class SweepMethod { Qat, Ptq, Hessian, HessianInt8 };
 const char* sweep_method_name(SweepMethod m);
 SweepMethod parse_sweep_method(const std::string& text);  // errors name the value and the methods
+const std::vector<SweepMethod>& all_sweep_methods();      // qat, ptq, hessian, hessian-int8
+// hessian and hessian-int8 predict a loss increase per bit width; qat and ptq measure ESA.
+bool predicts_loss(SweepMethod m);
+bool predicts_loss(const std::string& method_name);
 
 struct SweepRow {
   int layer = -1;  // -1: the baseline run of the base config
@@ -36,7 +43,9 @@ struct SweepRow {
   std::string probe = "none";  // "weight:1"...; "none" for the baseline
   std::string base = "int8";   // the base bit-width config
   std::string method = "qat";  // qat, ptq, hessian
-  int repeat = 0;              // baselines: 0, and 1 for the repeat with another seed (the spread)
+  // The seed of the run: baselines 0, 1, ... (their spread is the noise); layer runs 0,
+  // and 1, 2, ... for the repeats of a test-retest (sensitivity run --repeat).
+  int repeat = 0;
   double esa_score = 0, e_q_deg = 0, e_t_m = 0;
   double val_loss = 0;         // ptq, hessian: validation loss (0 when not measured)
   // hessian: the predicted loss increase at every weight bit width (1..8) and its
@@ -45,6 +54,7 @@ struct SweepRow {
   double delta_std = 0;
   int epochs = 0;
   double seconds = 0;
+  int merged_repeats = 1;  // not stored: the layer rows averaged into this one (mean_over_repeats)
 
   bool is_baseline() const { return layer < 0; }
   std::string key() const;  // identity of the run: layer, probe, base, method, repeat

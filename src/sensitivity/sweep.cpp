@@ -65,6 +65,23 @@ std::vector<int> parse_layer_list(const std::string& text, int num_layers) {
   return out;
 }
 
+std::vector<Probe> parse_probe_list(const std::string& text) {
+  std::vector<Probe> out;
+  std::stringstream ss(text);
+  std::string part, kind;
+  while (std::getline(ss, part, ',')) {
+    const bool bare = !part.empty() && part.find(':') == std::string::npos;
+    SQ_CHECK(!bare || !kind.empty(), "--probe '" << text << "': '" << part << "' has no kind before it (weight:B or act:B)");
+    const Probe p = Probe::parse(bare ? kind + ":" + part : part);
+    kind = p.kind == Probe::Kind::Weight ? "weight" : "act";
+    for (const Probe& q : out)
+      SQ_CHECK(q.str() != p.str(), "--probe '" << text << "' names " << p.str() << " twice");
+    out.push_back(p);
+  }
+  SQ_CHECK(!out.empty(), "--probe '" << text << "' names no probe");
+  return out;
+}
+
 std::vector<int> shard_layers(const std::vector<int>& layers, int index, int count) {
   std::vector<int> out;
   for (size_t k = index; k < layers.size(); k += count) out.push_back(layers[k]);
@@ -108,21 +125,22 @@ PlannedRun plan_baseline(const SweepConfig& c, const BitWidthConfig& base, int r
   return p;
 }
 
-PlannedRun plan_layer(const SweepConfig& c, const BitWidthConfig& base, const LayerInfo& l) {
+PlannedRun plan_layer(const SweepConfig& c, const BitWidthConfig& base, const LayerInfo& l, const Probe& probe) {
   PlannedRun p{SweepRow{}, base, ""};
   p.row.layer = l.index;
   p.row.name = l.name;
   p.row.role = layer_role_name(l.role);
   p.row.params = l.params;
   p.row.macs = l.macs;
-  p.row.probe = c.probe.str();
+  p.row.probe = probe.str();
   p.row.base = c.base;
   p.row.method = method_name(c);
+  p.row.repeat = c.repeat;
   LayerBits b = base.layer(l.index);
-  (c.probe.kind == Probe::Kind::Weight ? b.weight_bits : b.act_bits) = c.probe.bits;
+  (probe.kind == Probe::Kind::Weight ? b.weight_bits : b.act_bits) = probe.bits;
   p.bits.set_layer(l.index, b);
-  p.dir_name = "layer" + std::to_string(l.index) + "_" + (c.probe.kind == Probe::Kind::Weight ? "w" : "a") +
-               std::to_string(c.probe.bits) + dir_suffix(c);
+  p.dir_name = "layer" + std::to_string(l.index) + "_" + (probe.kind == Probe::Kind::Weight ? "w" : "a") +
+               std::to_string(probe.bits) + dir_suffix(c) + (c.repeat > 0 ? "_r" + std::to_string(c.repeat) : "");
   return p;
 }
 
@@ -181,8 +199,13 @@ SweepSummary run_sweep(const SweepConfig& c) {
   SQ_CHECK(!c.out.empty(), "sensitivity run: --out is required");
   SQ_CHECK(!c.init.empty(), "sensitivity run: --init CKPT (the Float32 model every run starts from) is required");
   SQ_CHECK(c.baseline_repeats >= 1, "--baseline-repeats " << c.baseline_repeats << ": at least 1");
-  SQ_CHECK(c.method != SweepMethod::Hessian || c.probe.kind == Probe::Kind::Weight,
-           "--method hessian measures weights only; --probe " << c.probe.str() << " needs qat or ptq");
+  SQ_CHECK(c.repeat >= 0, "--repeat " << c.repeat << ": 0 or more");
+  SQ_CHECK(c.ptq_images >= 0, "--ptq-images " << c.ptq_images << ": 0 (no batch-norm re-estimation) or more");
+  SQ_CHECK(!c.probes.empty(), "sensitivity run: no --probe");
+  const bool hessian = predicts_loss(c.method);
+  SQ_CHECK(!hessian || (c.probes.size() == 1 && c.probes[0].kind == Probe::Kind::Weight),
+           "--method " << method_name(c) << " measures weights and predicts every bit width in one pass: one weight:B "
+                       "--probe (the bits it ranks by); act probes need qat or ptq");
   const CheckpointMeta init = read_checkpoint_meta(c.init);
   ModelConfig model = init.model;
   if (c.train.model.image_h > 0 && c.train.model.image_w > 0) {
@@ -216,12 +239,13 @@ SweepSummary run_sweep(const SweepConfig& c) {
   if (layers.empty())
     for (const auto& l : table.layers()) layers.push_back(l.index);
   std::vector<PlannedRun> plan;
-  // The Hessian pass measures every layer at once: shard 0 does it all.
-  const bool hessian = c.method == SweepMethod::Hessian;
+  // The Hessian pass measures every layer at once: shard 0 does it all (its baseline is
+  // the model's validation loss, the same for every repeat).
   if (c.shard_index == 0)
     for (int r = 0; r < (hessian ? 1 : c.baseline_repeats); ++r) plan.push_back(plan_baseline(c, base, r));
-  for (int i : hessian ? (c.shard_index == 0 ? layers : std::vector<int>{}) : shard_layers(layers, c.shard_index, c.shard_count))
-    plan.push_back(plan_layer(c, base, table.at(i)));
+  for (const Probe& probe : c.probes)
+    for (int i : hessian ? (c.shard_index == 0 ? layers : std::vector<int>{}) : shard_layers(layers, c.shard_index, c.shard_count))
+      plan.push_back(plan_layer(c, base, table.at(i), probe));
 
   SweepSummary s;
   std::set<std::string> done;
@@ -241,7 +265,8 @@ SweepSummary run_sweep(const SweepConfig& c) {
       if (!p.row.is_baseline() && !done.count(p.row.key())) missing.push_back(p.row.layer);
     SweepRow baseline = plan.front().row;
     take_share();
-    const auto rows = hessian_rows(estimator_config(c, model), missing, c.probe.bits, c.base, &baseline);
+    const auto rows =
+        hessian_rows(estimator_config(c, model), c.method, missing, c.probes[0].bits, c.base, c.repeat, &baseline);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     baseline.seconds = seconds;
     if (!done.count(baseline.key())) record(baseline);
@@ -249,7 +274,7 @@ SweepSummary run_sweep(const SweepConfig& c) {
       r.seconds = seconds / rows.size();
       record(r);
     }
-    std::fprintf(stderr, "sensitivity (hessian): %zu layers, %d Hutchinson samples, %.0f s\n", rows.size(),
+    std::fprintf(stderr, "sensitivity (%s): %zu layers, %d Hutchinson samples, %.0f s\n", method_name(c), rows.size(),
                  c.hessian_samples, seconds);
   } else if (todo > 0) {
     std::unique_ptr<PtqProbe> ptq;

@@ -174,7 +174,7 @@ void methods(std::ostringstream& out, const std::string& dir) {
     out << "| " << m.method << " | " << m.layers.size() << " | "
         << (m.baselines.size() >= 2 ? fmt("%.4f", m.spread) : std::string("-")) << " | ";
     for (size_t k = 0; k < m.layers.size() && k < 5; ++k)
-      out << (k ? ", " : "") << m.layers[k].row->layer << " (" << m.layers[k].row->role << "): "
+      out << (k ? ", " : "") << m.layers[k].row.layer << " (" << m.layers[k].row.role << "): "
           << fmt("%+.3g", m.layers[k].delta);
     out << " |\n";
   }

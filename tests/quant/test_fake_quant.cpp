@@ -9,6 +9,7 @@
 #include "quant/act_quantizer.h"
 #include "quant/fake_quant.h"
 #include "quant/weight_quantizer.h"
+#include "sensitivity/methods.h"
 #include "support/test_support.h"
 
 namespace {
@@ -160,6 +161,43 @@ TEST(FakeQuant, StraightThroughInsideZeroOutsideAndLsqScaleGradient) {
     // dy/ds: bound 0 below; q - x/s inside: (0-0.3) + (1-1.2) + (2-2.5) + (3-3); bound 3 above.
     EXPECT_NEAR(s.grad().item<double>(), 0.0 - 0.3 - 0.2 - 0.5 + 0.0 + 3.0, 1e-6);
   }
+}
+
+TEST(FakeQuant, TwiceDifferentiableCompositionHasTheSameValuesGradientsAndAHessian) {
+  const IntRange r = sq::int_range(2, false, false);
+  const std::vector<float> v = {-0.5f, 0.15f, 0.6f, 1.25f, 1.5f, 2.0f};
+  {
+    sq::TwiceDifferentiableQuant composed;
+    EXPECT_TRUE(sq::TwiceDifferentiableQuant::active());
+    auto x = torch::tensor(v).requires_grad_(true);
+    auto s = torch::tensor(0.5f).requires_grad_(true);
+    auto y = sq::fake_quant_per_tensor(x, s, r);
+    EXPECT_TRUE(torch::equal(y.detach(), torch::tensor({0.0f, 0.0f, 0.5f, 1.0f, 1.5f, 1.5f})));
+    y.sum().backward();
+    EXPECT_TRUE(torch::equal(x.grad(), torch::tensor({0.0f, 1.0f, 1.0f, 1.0f, 1.0f, 0.0f})));
+    EXPECT_NEAR(s.grad().item<double>(), 0.0 - 0.3 - 0.2 - 0.5 + 0.0 + 3.0, 1e-6);
+    // The stats weight quantizer: the fused kernel's values exactly.
+    const auto w = random_weight();
+    const IntRange r4 = sq::int_range(4, true, true);
+    const auto a = sq::fake_quant_per_channel_stats(w, r4, 1e-12);
+    sq::TwiceDifferentiableQuant nested;
+    EXPECT_TRUE(torch::equal(a, sq::fake_quant_per_channel_stats(w, r4, 1e-12)));
+  }
+  EXPECT_FALSE(sq::TwiceDifferentiableQuant::active());  // restored when the guard ends
+  // f(x) = sum fq(x)^2 has Hessian 2 (straight through) on the codes inside the range, 0
+  // outside: v^T H v = 2 x (elements inside) for every +-1 vector v, by double backward.
+  torch::manual_seed(5);
+  const auto x0 = torch::randn({4000});
+  const IntRange r8 = sq::int_range(8, true, false);
+  const auto scale = torch::tensor(0.01f);  // inside: |x| <= 1.27 or so
+  const double inside = ((x0 / 0.01f >= r8.qmin).logical_and(x0 / 0.01f <= r8.qmax)).sum().item<double>();
+  ASSERT_GT(inside, 1000);
+  ASSERT_LT(inside, 3900);
+  sq::TwiceDifferentiableQuant composed;
+  auto x = x0.clone().requires_grad_(true);
+  const auto samples =
+      sq::hutchinson_samples([&] { return sq::fake_quant_per_tensor(x, scale, r8).pow(2).sum(); }, {x}, 3);
+  for (double v : samples[0]) EXPECT_NEAR(v, 2 * inside, 1e-3);
 }
 
 TEST(ActQuantizer, CalibrationSetsScaleFromPercentile) {

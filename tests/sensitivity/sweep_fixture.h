@@ -7,7 +7,9 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
+#include "sensitivity/sweep.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "util/fs.h"
@@ -31,6 +33,18 @@ inline const std::string& tiny_float_checkpoint() {
     return d + "/best.pt";
   }();
   return path;
+}
+
+// A sweep over the tiny checkpoint into a fresh DIR named `name`: the tiny training
+// config, one calibration batch.
+inline SweepConfig tiny_sweep_config(const std::string& name, const std::vector<int>& layers) {
+  SweepConfig c;
+  c.out = fresh_dir(name);
+  c.init = tiny_float_checkpoint();
+  c.layers = layers;
+  c.train = tiny_config("");
+  c.train.calib_steps = 1;
+  return c;
 }
 
 // `spacequant sensitivity run` over the tiny set: 1 epoch per run, one thread.

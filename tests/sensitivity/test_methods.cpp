@@ -5,20 +5,23 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <filesystem>
+#include <map>
 #include <set>
 
 #include "quant/weight_quantizer.h"
 #include "sensitivity/allocate.h"
 #include "sensitivity/methods.h"
+#include "sensitivity/plot.h"
 #include "sensitivity/ranking.h"
 #include "sensitivity/sweep.h"
 #include "sensitivity/sweep_fixture.h"
 #include "train/checkpoint.h"
+#include "util/fs.h"
 
 namespace {
 
 using sq::test::fresh_dir;
-using sq::test::tiny_config;
 using sq::test::tiny_float_checkpoint;
 
 TEST(Hutchinson, ExactOnADiagonalHessianAndUnbiasedWithCrossTerms) {
@@ -119,12 +122,7 @@ TEST(Allocate, KeepsTheReferenceMapWhenTheGainIsInsideTheUncertainty) {
 }
 
 TEST(SweepMethods, PtqAndHessianRowsOnTheTinyModel) {
-  sq::SweepConfig c;
-  c.out = fresh_dir("sq_sweep_methods");
-  c.init = tiny_float_checkpoint();
-  c.layers = {0, 1, 51};
-  c.train = tiny_config("");
-  c.train.calib_steps = 1;
+  sq::SweepConfig c = sq::test::tiny_sweep_config("sq_sweep_methods", {0, 1, 51});
   c.ptq_images = 16;
   c.method = sq::SweepMethod::Ptq;
   const auto p = sq::run_sweep(c);
@@ -188,12 +186,193 @@ TEST(Ranking, SpearmanByHandAndAgreementOverCommonLayers) {
   rows.push_back(row(9, "weight:1", 0.9, "ptq"));  // measured by one method only
   const auto rankings = sq::rank_methods(rows);
   ASSERT_EQ(rankings.size(), 2u);
-  EXPECT_EQ(rankings[0].layers.front().row->layer, 0);
-  EXPECT_EQ(rankings[1].layers.front().row->layer, 9);
+  EXPECT_EQ(rankings[0].layers.front().row.layer, 0);
+  EXPECT_EQ(rankings[1].layers.front().row.layer, 9);
   const auto agree = sq::method_agreements(rankings);
   ASSERT_EQ(agree.size(), 1u);
   EXPECT_EQ(agree[0].layers, 4);
   EXPECT_DOUBLE_EQ(agree[0].rho, 1.0);
+}
+
+TEST(QuantizationError, TheRescaleBatchNormAbsorbsByHand) {
+  // One channel [1, 2, 3, 4]: int8 codes round(127 / 4 x w) = 32, 64 (63.5, to even), 95, 127.
+  const auto w = torch::tensor({1.0f, 2.0f, 3.0f, 4.0f}).reshape({1, 4});
+  const double codes[] = {32, 64, 95, 127};
+  double rr = 0, sum = 0;
+  for (double c : codes) {
+    const double r = c * 4.0 / 127.0;
+    rr += r * r;
+    sum += r;
+  }
+  // Binarized: a sign vector of ones; the best multiple of it leaves ||r||^2 - (sum r)^2 / 4.
+  EXPECT_NEAR(sq::quantization_error(w, 1, true), rr - sum * sum / 4, 1e-5);
+  // The int8 point itself costs nothing; the error is quadratic in the weights' scale.
+  torch::manual_seed(11);
+  const auto big = torch::randn({8, 4, 3, 3});
+  EXPECT_LT(sq::quantization_error(big, 8, true), 1e-9);
+  for (int bits : {1, 2, 3, 4}) {
+    SCOPED_TRACE(bits);
+    const double e = sq::quantization_error(big, bits, true);
+    EXPECT_GT(e, 0.0);
+    EXPECT_NEAR(sq::quantization_error(big * 3, bits, true), 9 * e, 1e-4 * e);
+    // A free per-channel scale never does worse than the quantizer's own (a = 1).
+    sq::WeightQuantizerImpl qb(sq::WeightQuantOptions{bits}, 8), q8(sq::WeightQuantOptions{8}, 8);
+    EXPECT_LE(e, (qb.forward(big) - q8.forward(big)).pow(2).sum().item<double>() * (1 + 1e-9));
+  }
+}
+
+TEST(SweepMethods, HessianInt8WithRepeatsAndPerBitProbes) {
+  sq::SweepConfig c = sq::test::tiny_sweep_config("sq_sweep_hessian_int8", {0, 1, 51});
+  c.hessian_samples = 4;
+  c.method = sq::SweepMethod::HessianInt8;
+  EXPECT_EQ(sq::run_sweep(c).ran, 4);  // its baseline and three layers
+  c.repeat = 1;
+  const auto again = sq::run_sweep(c);
+  EXPECT_EQ(again.ran, 3);  // the layers again, other batches and vectors; one baseline
+  ASSERT_EQ(again.rows.size(), 7u);
+  sq::LoadedCheckpoint init = sq::load_checkpoint(c.init);
+  std::map<int, std::map<int, double>> at_probe;  // layer -> repeat -> prediction at 1 bit
+  for (const auto& r : again.rows) {
+    EXPECT_EQ(r.method, "hessian-int8");
+    if (r.is_baseline()) continue;
+    const auto w = init.model->named_parameters(true).find(r.name + ".weight")->detach();
+    for (int bits : {2, 4})
+      EXPECT_NEAR(r.predicted_delta.at(bits) / r.predicted_delta.at(1),
+                  sq::quantization_error(w, bits, true) / sq::quantization_error(w, 1, true), 1e-6)
+          << r.name;
+    at_probe[r.layer][r.repeat] = r.predicted_delta.at(1);
+  }
+  for (const auto& [layer, by_repeat] : at_probe) {
+    ASSERT_EQ(by_repeat.size(), 2u) << layer;
+    EXPECT_NE(by_repeat.at(0), by_repeat.at(1)) << layer;  // another sample of the trace
+  }
+  const auto rel = sq::test_retest(sq::rank_methods(again.rows));
+  ASSERT_EQ(rel.size(), 1u);
+  EXPECT_EQ(rel[0].method, "hessian-int8");
+  EXPECT_EQ(rel[0].layers, 3);
+  // Per-bit ptq probes: each layer at each probe, repeats under their own run names.
+  c.method = sq::SweepMethod::Ptq;
+  c.repeat = 0;
+  c.ptq_images = 16;
+  c.layers = {0, 51};
+  c.probes = sq::parse_probe_list("weight:2,4");
+  EXPECT_EQ(sq::run_sweep(c).ran, 6);  // two baselines, two layers at two probes
+  c.repeat = 1;
+  const auto ptq = sq::run_sweep(c);
+  EXPECT_EQ(ptq.ran, 4);
+  const auto checks = sq::per_bit_checks(ptq.rows);
+  ASSERT_EQ(checks.size(), 1u);
+  EXPECT_EQ(checks[0].method, "hessian-int8");
+  EXPECT_EQ(checks[0].layers, 2);
+  EXPECT_EQ(checks[0].points.size(), 4u);
+  c.method = sq::SweepMethod::Hessian;
+  EXPECT_THROW(sq::run_sweep(c), std::runtime_error);  // a Hessian predicts every bit width: one probe
+}
+
+TEST(SweepProbes, ListsAndBareBitWidths) {
+  const auto p = sq::parse_probe_list("weight:1,2,4,act:4,6");
+  ASSERT_EQ(p.size(), 5u);
+  EXPECT_EQ(p[2].str(), "weight:4");
+  EXPECT_EQ(p[4].str(), "act:6");
+  EXPECT_THAT([] { sq::parse_probe_list("2,weight:1"); },
+              testing::ThrowsMessage<std::runtime_error>(testing::HasSubstr("'2' has no kind")));
+  EXPECT_THAT([] { sq::parse_probe_list("weight:1,1"); },
+              testing::ThrowsMessage<std::runtime_error>(testing::HasSubstr("weight:1 twice")));
+  EXPECT_THROW(sq::parse_probe_list("weight:9"), std::runtime_error);
+}
+
+TEST(Ranking, RepeatsAveragedTestRetestCeilingAndTopK) {
+  std::vector<sq::SweepRow> rows{row(-1, "", 0.50, "qat"), row(-1, "", 0.52, "qat", 1), row(-1, "", 0.5, "ptq")};
+  const double first[] = {0.9, 0.8, 0.7, 0.6, 0.55, 0.51}, second[] = {0.8, 0.9, 0.7, 0.6, 0.51, 0.55};
+  for (int i = 0; i < 6; ++i) {
+    rows.push_back(row(i, "weight:1", first[i], "qat", 0));
+    rows.push_back(row(i, "weight:1", second[i], "qat", 1));
+    rows.push_back(row(i, "weight:1", first[i], "ptq", 0));
+    rows.push_back(row(i, "weight:1", first[i], "ptq", 1));
+  }
+  const auto merged = sq::mean_over_repeats(rows);
+  ASSERT_EQ(merged.size(), 3u + 12u);  // baselines kept, each layer's two repeats in one
+  EXPECT_NEAR(merged[3].esa_score, 0.85, 1e-12);
+  EXPECT_EQ(merged[3].merged_repeats, 2);
+  const auto rankings = sq::rank_methods(rows);
+  ASSERT_EQ(rankings.size(), 2u);
+  EXPECT_EQ(rankings[0].layers.size(), 6u);
+  EXPECT_NEAR(rankings[0].layers.front().delta, 0.85 - 0.51, 1e-12);  // layers 0 and 1 tie at 0.85
+  // Ranks 6,5,4,3,2,1 against 5,6,4,3,1,2: sum d^2 = 4, rho = 1 - 6 x 4 / (6 x 35).
+  const auto rel = sq::test_retest(rankings, 3);
+  ASSERT_EQ(rel.size(), 2u);
+  EXPECT_EQ(rel[0].method, "qat");
+  EXPECT_EQ(rel[0].layers, 6);
+  EXPECT_NEAR(rel[0].rho, 1 - 24.0 / 210, 1e-12);
+  // Top 3 of either: layers 0, 1, 2 with ranks 3,2,1 against 2,3,1: 1 - 6 x 2 / (3 x 8).
+  EXPECT_NEAR(rel[0].rho_top, 0.5, 1e-12);
+  EXPECT_NEAR(rel[1].rho, 1.0, 1e-12);
+  const auto agree = sq::method_agreements(rankings, 3, rel);
+  ASSERT_EQ(agree.size(), 1u);
+  EXPECT_NEAR(agree[0].ceiling, std::sqrt(1 - 24.0 / 210), 1e-12);
+  // Over the means: qat ranks 5.5, 5.5, 4, 3, 1.5, 1.5 against 6..1: rho = sqrt(16.5 / 17.5).
+  EXPECT_NEAR(agree[0].rho, std::sqrt(16.5 / 17.5), 1e-12);
+  EXPECT_TRUE(std::isnan(sq::method_agreements(rankings)[0].ceiling));  // no reliabilities given
+  EXPECT_TRUE(std::isnan(sq::spearman_top_k({1, 2, 3, 4, 5}, {1, 2, 3, 4, 5}, 2)));  // two layers rank nothing
+  EXPECT_NEAR(sq::spearman_top_k({1, 2, 3, 4, 5}, {5, 4, 3, 2, 1}, 2), -1.0, 1e-12);  // union of 4 and 5, 1 and 2
+  // A layer's cost is the mean of its repeats, its sigma the spread x sqrt(1/2 + 1/2).
+  const auto costs = sq::layer_costs(rows, sq::LayerTable::build(sq::ModelConfig{}), sq::SweepMethod::Qat);
+  EXPECT_NEAR(costs[0].delta_at.at(1), 0.85 - 0.51, 1e-12);
+  EXPECT_NEAR(costs[0].sigma_at.at(1), 0.02 / std::sqrt(2.0), 1e-12);
+  // The report: each method's reliability, the ceiling beside the agreement.
+  const std::string dir = fresh_dir("sq_ranking_report");
+  std::filesystem::create_directories(dir);
+  sq::write_sweep_report(dir + "/report.md", rows, 3);
+  const std::string md = sq::read_text_file(dir + "/report.md");
+  EXPECT_THAT(md, testing::HasSubstr("## Test-retest reliability"));
+  EXPECT_THAT(md, testing::HasSubstr("| qat | weight:1 | 0 vs 1 | 6 | 0.89 | 0.50 |"));
+  EXPECT_THAT(md, testing::HasSubstr("| qat vs ptq | weight:1 | 6 | 0.97 | 0.87 | 0.94 |"));
+}
+
+TEST(Ranking, HessianPredictionsAgainstPtqPerBitDrops) {
+  std::vector<sq::SweepRow> rows{row(-1, "", 0.5), row(-1, "", 0.5, "ptq", 1)};
+  rows[0].val_loss = 1.0;
+  rows[1].val_loss = 1.2;  // mean 1.1
+  const double loss2[] = {2.1, 1.6, 1.35}, loss4[] = {1.3, 1.2, 1.15};  // increases 1, 0.5, 0.25 and 0.2, 0.1, 0.05
+  for (int i = 0; i < 3; ++i) {
+    rows.push_back(row(i, "weight:2", 0.4));
+    rows.back().val_loss = loss2[i];
+    rows.push_back(row(i, "weight:4", 0.45));
+    rows.back().val_loss = loss4[i];
+    auto h = row(i, "weight:1", 0, "hessian");  // twice the measured increase
+    h.predicted_delta = {{1, 9.0}, {2, 2.0 / (1 << i)}, {4, 0.4 / (1 << i)}};
+    rows.push_back(h);
+    auto h8 = row(i, "weight:1", 0, "hessian-int8");  // the layers in the inverse order at 2 bits
+    h8.predicted_delta = {{2, 1.0 * (i + 1)}, {4, 0.01}};
+    rows.push_back(h8);
+  }
+  // The same per-bit probes feed an allocation as measured values at their bit widths
+  // (ESA 0.4 and 0.45 against the baselines' 0.5: no cost); here with costs.
+  const auto table = sq::LayerTable::build(sq::ModelConfig{});
+  const std::vector<sq::SweepRow> per_bit{row(-1, "", 0.50), row(-1, "", 0.52, "ptq", 1), row(0, "weight:2", 0.71),
+                                          row(0, "weight:4", 0.56)};
+  const auto pc = sq::layer_costs(per_bit, table, sq::SweepMethod::Ptq);
+  EXPECT_NEAR(pc[0].delta_at.at(2), 0.20, 1e-12);
+  EXPECT_NEAR(sq::predicted_loss(pc[0], 4), 0.05, 1e-12);  // measured, not extrapolated from 2 bits
+  EXPECT_NEAR(sq::predicted_loss(pc[0], 3), 0.20 * (std::pow(4.0, -3) - std::pow(4.0, -8)) / (1.0 / 16 - std::pow(4.0, -8)),
+              1e-12);  // between them: from the probe below
+  const auto checks = sq::per_bit_checks(rows);
+  ASSERT_EQ(checks.size(), 2u);
+  EXPECT_EQ(checks[0].method, "hessian");
+  EXPECT_EQ(checks[0].layers, 3);
+  EXPECT_EQ(checks[0].points.size(), 6u);
+  EXPECT_NEAR(checks[0].rho, 1.0, 1e-12);
+  EXPECT_NEAR(checks[0].rho_at_bits.at(2), 1.0, 1e-12);
+  EXPECT_NEAR(checks[0].median_ratio, 2.0, 1e-9);
+  EXPECT_NEAR(checks[1].rho_at_bits.at(2), -1.0, 1e-12);
+  EXPECT_TRUE(std::isnan(checks[1].rho_at_bits.at(4)));  // a constant prediction ranks nothing
+  const std::string dir = fresh_dir("sq_per_bit_report");
+  std::filesystem::create_directories(dir);
+  sq::write_sweep_report(dir + "/report.md", rows);
+  const std::string md = sq::read_text_file(dir + "/report.md");
+  EXPECT_THAT(md, testing::HasSubstr("## Hessian predictions against measured per-bit drops"));
+  EXPECT_THAT(md, testing::HasSubstr("| hessian | 3 | 6 | 1.00 | 2 bits 1.00, 4 bits 1.00 | 2 |"));
+  EXPECT_THAT(md, testing::HasSubstr("| 0 | 2 | +1 | 2 | 1 |"));
 }
 
 }  // namespace

@@ -40,14 +40,9 @@ std::map<std::string, sq::SweepRow> by_key(const std::vector<sq::SweepRow>& rows
 }  // namespace
 
 TEST(Sweep, ThreeLayersGiveBaselinePlusThreeRowsFromTheLayerTable) {
-  sq::SweepConfig c;
-  c.out = fresh_dir("sq_sweep_three");
-  c.init = tiny_float_checkpoint();
-  c.layers = {0, 7, 51};
-  c.train = tiny_config("");
+  sq::SweepConfig c = sq::test::tiny_sweep_config("sq_sweep_three", {0, 7, 51});
   c.train.epochs = 1;
   c.train.augment = false;
-  c.train.calib_steps = 1;
   const auto s = sq::run_sweep(c);
   EXPECT_EQ(s.ran, 5);
   ASSERT_EQ(s.rows.size(), 5u);
