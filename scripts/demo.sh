@@ -6,10 +6,12 @@
 # two seeds each, evaluation (the exact quantized forward, the integer engine, quantizer
 # health), export to QONNX, the integer graph, HLS C++ and Verilog folded for 250 FPS, C
 # simulation of that C++ on every validation image, cycle-level simulation of the Verilog
-# (Verilator) on 8 of them) into report.md; then a Kelvins submission of
+# (Verilator) on 8 of them, and compare-maps: the allocation against the paper map and, at
+# 70% of its weight memory, against uniform, random and reversed maps of equal cost, 3
+# paired seeds each) into report.md; then a Kelvins submission of
 # the mixed-precision model through the integer engine, scored; last, single-event-upset
 # campaigns on the allocated design (per-layer vulnerability, ECC and TMR of its most
-# vulnerable units). About 27 minutes on 2 cores (after the build).
+# vulnerable units). About 47 minutes on 2 cores (after the build; 19 of them the comparison).
 # Knobs (environment): OUT (default demo-out), COUNT, SCALE (quick), THREADS, SEU_TRIALS (20 per fault space).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,7 +29,7 @@ start=$(date +%s)
 echo "== 1/4 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
 "$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
   --distance 4,12 --orientation-spread 60 --seed 7 --force
-echo "== 2/4 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim, rtlsim"
+echo "== 2/4 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim, rtlsim, compare"
 "$SQ" study --data "$OUT/data" --out "$OUT/study" --scale "$SCALE" --ori-bins 8 --threads "$THREADS" --force
 echo "== 3/4 Kelvins submission of the allocated mixed-precision model (integer engine) for the test split"
 "$SQ" predict --data "$OUT/data" --checkpoint "$OUT/study/allocated/best.pt" --engine int --split test \
@@ -39,6 +41,7 @@ echo "== 4/4 single-event upsets in the allocated design: every layer's weights,
 echo
 sed -n '/^## Table I/,/^## Layer sensitivity/p' "$OUT/study/report.md" | sed '$d'
 sed -n '/^## Allocation against/,/^Quantizer health/p' "$OUT/study/report.md" | sed '$d'
+sed -n '/^## Does the allocation beat/,/^## Stage times/p' "$OUT/study/report.md" | sed '$d'
 echo "demo finished in $(( $(date +%s) - start )) s. Results:"
 echo "  $OUT/study/report.md        Table I analogue, sensitivity figures, bit-width map, folding, stage times"
 echo "  $OUT/study/{float,int8,paper,allocated}/   training runs (metrics.csv, best.pt)"
@@ -48,5 +51,6 @@ echo "  $OUT/study/eval.json        validation metrics of every model and engine
 echo "  $OUT/study/export/          model.onnx (QONNX), int/ (integer graph), hls/ (HLS C++, folding.json, folding.md), rtl/ (Verilog)"
 echo "  $OUT/study/csim.json        C simulation of the HLS C++ vs the integer engine: bit_exact, poses, clocks"
 echo "  $OUT/study/rtlsim.json      Verilator simulation of the Verilog: bit_exact, measured vs estimated FPS, FIFO occupancy"
+echo "  $OUT/study/compare/         the allocation against the paper map and maps of equal cost: b1/, b0.7/ (report.md), pareto_kbits.png"
 echo "  $OUT/submission.csv         Kelvins submission for the test split ($OUT/test_score.json)"
 echo "  $OUT/seu/                   upset campaigns: report.md, vulnerability_allocated.png, seu.json, trials.csv"

@@ -165,15 +165,13 @@ int allocate(int argc, char** argv) {
       if (fits) a = keep_reference_unless_better(a, costs, table, ref);
       else std::printf("the reference map '%s' does not fit this budget: not kept\n", reference.c_str());
     }
-    std::vector<ControlMap> controls;
-    if (r.count("uniform")) controls = uniform_controls(costs, table, *budget_costs, budgets, req);
-    for (auto& m : random_controls(costs, table, *budget_costs, budgets, req, r["random"].as<int>(),
-                                   r["random-seed"].as<uint64_t>()))
-      controls.push_back(std::move(m));
-    if (r.count("reversed")) controls.push_back(reversed_control(costs, table, *budget_costs, budgets, req));
-    for (auto& m : shuffled_controls(costs, table, *budget_costs, budgets, req, r["shuffled"].as<int>(),
-                                     r["random-seed"].as<uint64_t>()))
-      controls.push_back(std::move(m));
+    ControlRequest which;
+    which.uniform = r.count("uniform") > 0;
+    which.reversed = r.count("reversed") > 0;
+    which.random = r["random"].as<int>();
+    which.shuffled = r["shuffled"].as<int>();
+    which.seed = r["random-seed"].as<uint64_t>();
+    const std::vector<ControlMap> controls = control_maps(costs, table, *budget_costs, budgets, req, which);
     const std::string stem = out.size() > 5 && out.substr(out.size() - 5) == ".json" ? out.substr(0, out.size() - 5) : out;
     for (const ControlMap& m : controls) {
       const std::string path = stem + "_" + m.name + ".json";

@@ -1,4 +1,5 @@
 #include <cstdio>
+#include <sstream>
 
 #include "cli_common.h"
 #include "commands.h"
@@ -31,6 +32,11 @@ int study(int argc, char** argv) {
     ("ptq-images", "ptq sweep: batch-norm re-estimation images", cxxopts::value<int>())
     ("rtlsim-images", "rtlsim stage: validation frames through the Verilog design (0: skip the stage)", cxxopts::value<int>())
     ("hessian-samples", "hessian sweep: Hutchinson samples", cxxopts::value<int>())
+    ("compare-budgets", "compare stage: fractions of the paper map's weight memory, e.g. 1.0,0.7 ('none': no "
+                        "comparison)", cxxopts::value<std::string>())
+    ("compare-seeds", "compare stage: paired seeds per map", cxxopts::value<int>())
+    ("compare-random", "compare stage: random maps of equal cost per budget below 1", cxxopts::value<int>())
+    ("compare-epochs", "compare stage: QAT epochs of each run", cxxopts::value<int>())
     ("allocation-method", "whose sensitivities the allocation uses: qat, ptq or hessian", cxxopts::value<std::string>())
     ("target-fps", "frame rate of the folding", cxxopts::value<double>())
     ("clock-mhz", "accelerator clock", cxxopts::value<double>())
@@ -63,6 +69,26 @@ int study(int argc, char** argv) {
   if (r.count("ptq-images")) c.ptq_images = r["ptq-images"].as<int>();
   if (r.count("rtlsim-images")) c.rtlsim_images = r["rtlsim-images"].as<int>();
   if (r.count("hessian-samples")) c.hessian_samples = r["hessian-samples"].as<int>();
+  if (r.count("compare-budgets")) {
+    const std::string text = r["compare-budgets"].as<std::string>();
+    c.compare_budgets.clear();
+    std::stringstream list(text == "none" ? "" : text);
+    for (std::string item; std::getline(list, item, ',');) {
+      size_t used = 0;
+      double f = 0;
+      try {
+        f = std::stod(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      SQ_CHECK(used == item.size() && used > 0, "--compare-budgets '" << text << "': '" << item
+                                                                       << "' is not a number (e.g. 1.0,0.7 or none)");
+      c.compare_budgets.push_back(f);
+    }
+  }
+  if (r.count("compare-seeds")) c.compare_seeds = r["compare-seeds"].as<int>();
+  if (r.count("compare-random")) c.compare_random = r["compare-random"].as<int>();
+  if (r.count("compare-epochs")) c.compare_epochs = r["compare-epochs"].as<int>();
   if (r.count("allocation-method")) {
     c.allocation_method = r["allocation-method"].as<std::string>();
     parse_sweep_method(c.allocation_method);  // validates

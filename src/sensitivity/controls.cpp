@@ -231,4 +231,16 @@ ControlMap reversed_control(const std::vector<LayerCost>& costs, const LayerTabl
   return control_of("reversed", a.weight_bits, a.act_bits, costs, table, bc, req);
 }
 
+std::vector<ControlMap> control_maps(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& bc,
+                                     const std::vector<double>& budgets, const AllocationRequest& request,
+                                     const ControlRequest& which) {
+  std::vector<ControlMap> out;
+  if (which.uniform) out = uniform_controls(costs, table, bc, budgets, request);
+  for (auto& m : random_controls(costs, table, bc, budgets, request, which.random, which.seed)) out.push_back(std::move(m));
+  if (which.reversed) out.push_back(reversed_control(costs, table, bc, budgets, request));
+  for (auto& m : shuffled_controls(costs, table, bc, budgets, request, which.shuffled, which.seed))
+    out.push_back(std::move(m));
+  return out;
+}
+
 }  // namespace sq

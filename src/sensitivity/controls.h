@@ -57,4 +57,15 @@ std::vector<ControlMap> shuffled_controls(const std::vector<LayerCost>& costs, c
 ControlMap reversed_control(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& bc,
                             const std::vector<double>& budgets, const AllocationRequest& request);
 
+// Which controls to make (allocate --uniform --random K --reversed --shuffled K).
+struct ControlRequest {
+  bool uniform = false, reversed = false;
+  int random = 0, shuffled = 0;
+  uint64_t seed = 1;  // of the random and shuffled maps
+};
+// The requested controls in the order uniform, random, reversed, shuffled.
+std::vector<ControlMap> control_maps(const std::vector<LayerCost>& costs, const LayerTable& table, const BudgetCosts& bc,
+                                     const std::vector<double>& budgets, const AllocationRequest& request,
+                                     const ControlRequest& which);
+
 }  // namespace sq

@@ -313,6 +313,50 @@ MapComparison compare_maps(const std::vector<double>& paper, const std::vector<d
   return m;
 }
 
+// The compare stage: per budget the allocation's verdict against every other map, from
+// the paired CIs, then the Pareto figure and table.
+void comparison(std::ostringstream& out, const std::string& dir, const nlohmann::json& config) {
+  out << "## Does the allocation beat maps of equal cost?\n\n";
+  if (!config.contains("compare") || config["compare"]["budgets"].empty()) {
+    out << "(no compare stage in this study)\n\n";
+    return;
+  }
+  if (!file_exists(join_path(dir, "compare/pareto.md"))) {
+    out << "(the compare stage has not run yet)\n\n";
+    return;
+  }
+  const auto& k = config["compare"];
+  out << "Every map trained by QAT (" << k["epochs"] << " epochs) from the Float32 model with " << k["seeds"]
+      << " paired seeds, each run selected on the validation split and scored on a split no selection saw; the "
+         "verdicts come from the paired 95% CI over seeds and images (equivalent: the 90% CI inside the margin). ESA: "
+         "lower is better.\n\n";
+  for (const auto& b : k["budgets"]) {
+    const std::string tag = compare_budget_tag(b.get<double>());
+    const std::string path = join_path(dir, "compare/" + tag + "/comparison.json");
+    if (!file_exists(path)) continue;
+    const nlohmann::json j = read_json_file(path);
+    double kbits = 0, esa = 0;
+    nlohmann::json ci = nlohmann::json::array({0, 0});
+    for (const auto& m : j.at("maps"))
+      if (m.at("name") == "allocated") {
+        kbits = m.at("weight_kbits");
+        esa = m.value("esa_mean", 0.0);
+        if (m.contains("esa_ci95")) ci = m["esa_ci95"];
+      }
+    out << "- **" << fmt("%.3g", b.get<double>()) << " of the paper map's weight memory** (" << fmt("%.1f", kbits)
+        << " kbits; report split " << j.at("report_split").value("split", std::string("?")) << "): the allocation's ESA "
+        << fmt("%.4f", esa) << " [" << fmt("%.4f", ci.at(0).get<double>()) << ", " << fmt("%.4f", ci.at(1).get<double>())
+        << "]";
+    for (const auto& pr : j.at("pairs"))
+      if (pr.at("a") == "allocated")
+        out << "; against " << pr.at("b").get<std::string>() << " **" << pr.at("verdict").get<std::string>() << "** ("
+            << pr.at("reason").get<std::string>() << ")";
+    out << ". Details: `compare/" << tag << "/report.md`.\n";
+  }
+  out << "\n![ESA against weight memory](compare/pareto_kbits.png)\n\n"
+      << read_text_file(join_path(dir, "compare/pareto.md")) << "\n";
+}
+
 std::string study_report(const std::string& dir, const nlohmann::json& state) {
   std::ostringstream out;
   const nlohmann::json& config = state.at("config");
@@ -329,6 +373,7 @@ std::string study_report(const std::string& dir, const nlohmann::json& state) {
   allocation(out, dir);
   bit_map(out, dir, config);
   folding(out, dir);
+  comparison(out, dir, config);
   out << "## Stage times\n\n| stage | seconds |\n|---|---|\n";
   double total = 0;
   for (const auto& s : study_stages()) {

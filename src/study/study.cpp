@@ -19,6 +19,8 @@
 #include "quant/bitwidth_config.h"
 #include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
+#include "sensitivity/compare_maps.h"
+#include "sensitivity/controls.h"
 #include "sensitivity/plot.h"
 #include "sensitivity/sweep.h"
 #include "study/report.h"
@@ -28,6 +30,7 @@
 #include "util/error.h"
 #include "util/json_number.h"
 #include "util/fs.h"
+#include "util/shared_cpus.h"
 
 namespace sq {
 
@@ -46,6 +49,11 @@ StudyConfig StudyConfig::for_scale(const std::string& scale) {
     c.sweep_epochs = 5;
     c.sweep_layers = "";
     c.rtlsim_images = 32;
+    c.compare_budgets = {1.0, 0.7, 0.5};
+    c.compare_seeds = 8;
+    c.compare_random = 5;
+    c.compare_epochs = c.qat_epochs;
+    c.compare_controls_at_paper_budget = true;
   } else {
     SQ_FAIL("--scale '" << scale << "': allowed: quick, full");
   }
@@ -68,6 +76,13 @@ nlohmann::json study_config_to_json(const StudyConfig& c) {
           {"rtlsim_images", c.rtlsim_images},
           {"allocation_method", c.allocation_method},
           {"candidates", c.candidates},
+          {"compare",
+           {{"budgets", c.compare_budgets},
+            {"candidates", c.compare_candidates},
+            {"seeds", c.compare_seeds},
+            {"random", c.compare_random},
+            {"epochs", c.compare_epochs},
+            {"controls_at_paper_budget", c.compare_controls_at_paper_budget}}},
           {"target_fps", c.target_fps},
           {"clock_mhz", c.clock_mhz},
           {"board", c.board},
@@ -96,6 +111,20 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
     SQ_CHECK(j.at("candidates").is_array(), "'" << where << "': 'candidates' must be an array of bit widths");
     c.candidates.clear();
     for (const auto& b : j.at("candidates")) c.candidates.push_back(json_number<int>(b, "'" + where + "': 'candidates'"));
+    if (j.contains("compare")) {  // studies from before the compare stage have none
+      const auto& k = j.at("compare");
+      const std::string w = "'" + where + "': 'compare'.";
+      c.compare_budgets.clear();
+      for (const auto& b : k.at("budgets")) c.compare_budgets.push_back(json_number<double>(b, w + "budgets"));
+      c.compare_candidates.clear();
+      for (const auto& b : k.at("candidates")) c.compare_candidates.push_back(json_number<int>(b, w + "candidates"));
+      c.compare_seeds = json_number<int>(k.at("seeds"), w + "seeds");
+      c.compare_random = json_number<int>(k.at("random"), w + "random");
+      c.compare_epochs = json_number<int>(k.at("epochs"), w + "epochs");
+      c.compare_controls_at_paper_budget = k.at("controls_at_paper_budget").get<bool>();
+    } else {
+      c.compare_budgets.clear();
+    }
     c.target_fps = json_number<double>(j.at("target_fps"), "'" + where + "': 'target_fps'");
     c.clock_mhz = json_number<double>(j.at("clock_mhz"), "'" + where + "': 'clock_mhz'");
     c.board = j.at("board");
@@ -106,11 +135,17 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
   return c;
 }
 
+std::string compare_budget_tag(double fraction) {
+  char b[32];
+  std::snprintf(b, sizeof b, "b%.3g", fraction);
+  return b;
+}
+
 const std::vector<std::string>& study_stages() {
   static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
                                                "paper",       "allocated", "paper_seed2",     "allocated_seed2",
                                                "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim",
-                                               "rtlsim"};
+                                               "rtlsim", "compare"};
   return stages;
 }
 
@@ -268,23 +303,17 @@ nlohmann::json metrics_row(const std::string& name, const std::string& checkpoin
 // Validation metrics of a checkpoint; `backbone` replaces its backbone (integer engine,
 // csim, rtlsim). first_images > 0: only the split's first images, in one batch (so that
 // a simulator streams them back to back in one run).
-PoseMetrics evaluate_checkpoint(const StudyConfig& c, const std::string& ckpt, const BackboneFn& backbone = {},
-                                int first_images = 0) {
-  LoadedCheckpoint loaded = load_checkpoint(ckpt);
+PoseMetrics evaluate_model(const StudyConfig& c, const std::string& ckpt, const BackboneFn& backbone = {},
+                           int first_images = 0) {
+  const FixedThreads same_threads;  // rows of one model must agree to the last digit
   const Dataset ds = open_dataset(c.data);
   std::vector<Sample> samples = samples_for_split(ds, ckpt, "val");
-  LoaderOptions lo;
-  lo.batch_size = c.batch;
+  CheckpointEvalOptions how{c.batch, c.workers, c.device};
   if (first_images > 0) {
     if (samples.size() > static_cast<size_t>(first_images)) samples.resize(first_images);
-    lo.batch_size = static_cast<int>(samples.size());
+    how.batch = static_cast<int>(samples.size());
   }
-  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
-  lo.workers = c.workers;
-  DataLoader loader(samples, ds.camera, lo);
-  const torch::Device device = parse_device(c.device);
-  loaded.model->to(device);
-  return evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, nullptr, backbone);
+  return evaluate_checkpoint(ckpt, samples, ds.camera, how, nullptr, backbone);
 }
 
 // A simulator of the exported design: the output codes of a batch of images (each
@@ -314,11 +343,11 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   const std::vector<std::pair<std::string, std::string>> runs{
       {"Float32", "float"}, {"Int8 QAT", "int8"}, {"paper mixed QAT", "paper"}, {"allocated mixed QAT", "allocated"}};
   for (const auto& [name, run] : runs)
-    rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
+    rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_model(c, p.best(run))));
   LoadedCheckpoint loaded = load_checkpoint(p.best("allocated"));
   auto integer = std::make_shared<IntGraphBackbone>(*loaded.model);
   rows.push_back(metrics_row("allocated, integer engine", p.best("allocated"), "int",
-                             evaluate_checkpoint(c, p.best("allocated"),
+                             evaluate_model(c, p.best("allocated"),
                                                  [integer](const torch::Tensor& x) { return integer->features(x); })));
   // Value by value: the integer graph against the exact evaluation (the report names the
   // first layer that differs, should one ever), and the fake-quant forward, measured.
@@ -336,7 +365,7 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
            {"allocated mixed QAT, seed 2", "allocated_seed2"},
            {"allocated (FPGA budget) mixed QAT", "allocated_fpga"},
            {"allocated (FPGA budget) mixed QAT, seed 2", "allocated_fpga_seed2"}})
-    seed_rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_checkpoint(c, p.best(run))));
+    seed_rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_model(c, p.best(run))));
   for (const char* run : {"int8", "paper", "allocated", "paper_seed2", "allocated_seed2", "allocated_fpga",
                           "allocated_fpga_seed2"}) {
     LoadedCheckpoint m = load_checkpoint(p.best(run));
@@ -388,7 +417,7 @@ void csim_stage(const StudyConfig& c, const StudyPaths& p) {
     shape->insert(shape->end(), r.output_shape.begin(), r.output_shape.end());
     return std::move(r.output_codes);
   };
-  const PoseMetrics m = evaluate_checkpoint(c, p.best("allocated"), simulated_backbone(export_output_scale(p), simulate));
+  const PoseMetrics m = evaluate_model(c, p.best("allocated"), simulated_backbone(export_output_scale(p), simulate));
   nlohmann::json j = csim_report_json(total);
   j["metrics"] = metrics_row("allocated, csim (HLS C++)", p.best("allocated"), "csim", m);
   write_json_atomic(p.at("csim.json"), j);
@@ -419,8 +448,8 @@ void rtlsim_stage(const StudyConfig& c, const StudyPaths& p) {
     return r.output_codes;
   };
   const std::string ckpt = p.best("allocated");
-  const PoseMetrics m = evaluate_checkpoint(c, ckpt, simulated_backbone(export_output_scale(p), simulate), c.rtlsim_images);
-  const PoseMetrics reference = evaluate_checkpoint(c, ckpt, {}, c.rtlsim_images);
+  const PoseMetrics m = evaluate_model(c, ckpt, simulated_backbone(export_output_scale(p), simulate), c.rtlsim_images);
+  const PoseMetrics reference = evaluate_model(c, ckpt, {}, c.rtlsim_images);
   const std::string images = "first " + std::to_string(r.frames) + " val images";
   nlohmann::json j = rtlsim_report_json(r);
   j["metrics"] = metrics_row("allocated, rtlsim (Verilog), " + images, ckpt, "rtlsim", m);
@@ -431,6 +460,73 @@ void rtlsim_stage(const StudyConfig& c, const StudyPaths& p) {
               r.frames, static_cast<long long>(r.codes), static_cast<long long>(r.mismatches), m.esa_score,
               reference.esa_score, r.fps, static_cast<long long>(r.interval_cycles),
               static_cast<long long>(r.estimated_cycles));
+}
+
+// Per budget fraction: the maps (the allocation, the paper map at budget 1, the controls
+// of equal cost below it) written to DIR/compare/maps/, compared by compare-maps in
+// DIR/compare/bF/; then the Pareto figures and table of all budgets in DIR/compare/.
+void compare_stage(const StudyConfig& c, const StudyPaths& p) {
+  if (c.compare_budgets.empty()) {
+    std::printf("study compare: no budgets (--compare-budgets none), nothing to compare\n");
+    return;
+  }
+  const LayerTable table = LayerTable::build(c.model);
+  const BitWidthConfig paper = BitWidthConfig::preset("paper", table);
+  const auto costs =
+      layer_costs(read_sweep_results(p.at("sensitivity")), table, parse_sweep_method(c.allocation_method));
+  AllocationRequest req;
+  req.weight_candidates = c.compare_candidates;
+  req.act_candidates = {paper.shared_act_bits()};
+  req.shared_act_bits = paper.shared_act_bits();
+  req.fixed.assign(costs.size(), 0);
+  for (int i : unmeasured_layers(costs)) req.fixed[i] = paper.layer(i).weight_bits;
+  const BudgetCosts memory = weight_memory_costs(table);
+  const std::string maps_dir = p.at("compare/maps");
+  fs::create_directories(maps_dir);
+  std::vector<nlohmann::json> comparisons;
+  std::vector<std::string> names;
+  for (const double f : c.compare_budgets) {
+    const std::string tag = compare_budget_tag(f);
+    const std::vector<double> budgets{weight_kbits(paper, table) * f};
+    std::vector<std::pair<std::string, std::string>> maps;
+    auto add = [&](const std::string& name, const BitWidthConfig& bits) {
+      const std::string path = join_path(maps_dir, tag + "_" + name + ".json");
+      write_json_atomic(path, bits.to_json());
+      maps.emplace_back(name, path);
+    };
+    const bool paper_budget = f >= 1.0 - 1e-9;
+    // At the paper budget the study's own allocation (Table I's map), else a fresh one.
+    add("allocated", paper_budget ? BitWidthConfig::load(p.at("allocated.json"), table)
+                                  : allocate_with_costs(costs, table, memory, budgets, req).config);
+    if (paper_budget) add("paper", paper);
+    if (!paper_budget || c.compare_controls_at_paper_budget) {
+      ControlRequest which;
+      which.uniform = which.reversed = true;
+      which.random = c.compare_random;
+      which.seed = c.seed;
+      for (const ControlMap& m : control_maps(costs, table, memory, budgets, req, which)) add(m.name, m.allocation.config);
+    }
+    CompareMapsConfig cm;
+    cm.out = p.at("compare/" + tag);
+    cm.maps = maps;
+    cm.seeds = c.compare_seeds;
+    cm.train = train_config(c, p, "paper");
+    cm.train.epochs = c.compare_epochs;
+    cm.train.bits.clear();
+    cm.train.resume = cm.train.force = false;
+    cm.target_fps = c.target_fps;
+    cm.clock_mhz = c.clock_mhz;
+    cm.board = c.board;
+    cm.resume = file_exists(join_path(cm.out, "config.json"));  // a killed stage continues
+    cm.force = !cm.resume;
+    std::printf("study compare: %.3g of the paper map's weight memory (%.1f kbits), %zu maps x %d seeds\n", f,
+                budgets[0], maps.size(), c.compare_seeds);
+    comparisons.push_back(run_compare_maps(cm));
+    names.push_back(tag);
+  }
+  write_pareto_figure(comparisons, "weight_kbits", p.at("compare/pareto_kbits.png"));
+  write_pareto_figure(comparisons, "lut", p.at("compare/pareto_lut.png"));
+  write_file_atomic(p.at("compare/pareto.md"), pareto_table_markdown(comparisons, names));
 }
 
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
@@ -444,7 +540,21 @@ void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths&
   if (stage == "export") return export_stage(c, p);
   if (stage == "csim") return csim_stage(c, p);
   if (stage == "rtlsim") return rtlsim_stage(c, p);
+  if (stage == "compare") return compare_stage(c, p);
   SQ_FAIL("study: unknown stage '" << stage << "'");
+}
+
+// What run_study refuses before it writes anything; errors name the flag and the value.
+void check_study_config(const StudyConfig& c) {
+  SQ_CHECK(c.allocation_method == "qat" || c.allocation_method == "ptq" || c.allocation_method == "hessian",
+           "study: --allocation-method '" << c.allocation_method
+                                          << "': allowed: qat, ptq, hessian (the methods the sensitivity stage runs)");
+  for (const double f : c.compare_budgets)
+    SQ_CHECK(f > 0 && f <= 1, "study: --compare-budgets: " << f << " is not a fraction of the paper map's weight memory; "
+                                                              "allowed: (0, 1]");
+  SQ_CHECK(c.compare_seeds >= 1 && c.compare_random >= 0 && c.compare_epochs >= 1,
+           "study: --compare-seeds " << c.compare_seeds << ", --compare-random " << c.compare_random << ", --compare-epochs "
+                                     << c.compare_epochs << ": allowed: seeds and epochs >= 1, random >= 0");
 }
 
 }  // namespace
@@ -478,14 +588,16 @@ StudyResult run_study(const StudyConfig& requested) {
     c.workers = requested.workers;
     c.device = requested.device;
     c.resume = true;
+    check_study_config(c);
   } else {
+    check_study_config(c);
     SQ_CHECK(!requested.data.empty(), "study: --data is required");
     prepare_output_dir(c.out, c.force, "study directory");
     // --force starts over: no stage may pick up a previous study's runs.
     for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2",
                             "allocated_fpga", "allocated_fpga_seed2", "allocated_fpga.json", "export",
                             "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json", "rtlsim.json",
-                            "report.md"})
+                            "compare", "report.md"})
       fs::remove_all(p.at(old));
     state = {{"format", "spacequant.study/1"}, {"config", study_config_to_json(c)}, {"stages", nlohmann::json::object()}};
     write_json_atomic(state_path, state);

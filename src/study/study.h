@@ -23,6 +23,14 @@
 //                (Verilator), on the first rtlsim_images
 //                validation images: codes against the integer
 //                engine, measured vs estimated FPS, FIFO occupancy DIR/rtlsim.json
+//   compare      does the allocation beat maps of equal cost? For
+//                each of compare_budgets (fractions of the paper
+//                map's weight memory) compare-maps with paired
+//                seeds, scored on the labelled test split (or a
+//                holdout): at the paper budget the study's allocated
+//                map against the paper map, below it the allocation
+//                against uniform, compare_random random and the
+//                reversed maps of the same cost; Pareto figures    DIR/compare/
 // then DIR/report.md (report.h) from what the stages wrote. DIR/study.json records the
 // config and each finished stage with its time; --resume skips finished stages and
 // continues a stage a kill interrupted (training resumes from last.pt, the sweep
@@ -53,6 +61,13 @@ struct StudyConfig {
   int rtlsim_images = 8;              // rtlsim: validation frames through the Verilog (0: no rtlsim stage)
   std::string allocation_method = "hessian";  // whose sensitivities the allocation uses
   std::vector<int> candidates{3, 4, 6, 8};  // allocation's weight bit widths
+  // The compare stage (empty budgets: no such stage).
+  std::vector<double> compare_budgets{1.0, 0.7};      // fractions of the paper map's weight memory
+  std::vector<int> compare_candidates{2, 3, 4, 6, 8};  // below the paper budget a 3-bit floor does not fit
+  int compare_seeds = 3;                              // paired seeds per map
+  int compare_random = 3;                             // random maps of equal cost per budget below 1
+  int compare_epochs = 2;                             // QAT epochs of each comparison run
+  bool compare_controls_at_paper_budget = false;      // also uniform / random / reversed at 1.0
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
   uint64_t seed = 1001;
@@ -60,9 +75,11 @@ struct StudyConfig {
   std::string device = "cpu";
   bool resume = false, force = false;
 
-  // "quick": 96x96, 8 + 3 epochs, a qat sweep of 13 layers (every role) of 1 epoch
-  // (about 30 minutes on 2 cores for 2,000 images); "full": the paper's protocol
-  // (240x240, 20-epoch QAT, all 52 layers). Errors name the value and what is allowed.
+  // "quick": 96x96, 8 + 3 epochs, a qat sweep of 13 layers (every role) of 1 epoch,
+  // the comparison at budgets 1.0 and 0.7 with 3 seeds of 2-epoch QAT and 3 random
+  // maps; "full": the paper's protocol (240x240, 20-epoch QAT, all 52 layers), the
+  // comparison at 1.0, 0.7 and 0.5 with 8 seeds, 5 random maps and every control at every
+  // budget. Errors name the value and what is allowed.
   static StudyConfig for_scale(const std::string& scale);
 };
 nlohmann::json study_config_to_json(const StudyConfig& c);
@@ -70,6 +87,9 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
 // study.json as --resume reads it: {"format", "config": {...}, "stages": {stage: {"seconds"}}},
 // checked (errors name the file and key); its "config" goes to study_config_from_json.
 nlohmann::json read_study_state(const std::string& path);
+
+// The compare stage's directory name of a budget fraction: "b1", "b0.7" (DIR/compare/b0.7/).
+std::string compare_budget_tag(double fraction);
 
 // The stage names, in order.
 const std::vector<std::string>& study_stages();

@@ -28,7 +28,8 @@ using namespace sq::test;
 
 const char* kTiny =
     " --image-size 32x32 --width-mult 0.35 --ori-bins 4 --batch 8 --float-epochs 2 --qat-epochs 1 --sweep-epochs 1"
-    " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --rtlsim-images 2 --workers 1";
+    " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --rtlsim-images 2 --workers 1"
+    " --compare-seeds 2 --compare-random 1 --compare-epochs 1";
 
 std::string make_data(const std::string& root) {
   const auto r = run_cli("synth --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
@@ -73,7 +74,8 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   for (const char* f : {"float/best.pt", "int8/best.pt", "paper/best.pt", "allocated/best.pt", "paper_seed2/best.pt",
                         "allocated_seed2/best.pt", "allocated_fpga/best.pt", "allocated_fpga.json", "allocated.json", "allocation.json", "allocated_bit_width.json",
                         "sensitivity/results.csv", "eval.json", "csim.json", "rtlsim.json", "export/model.onnx",
-                        "export/hls/top.cpp", "export/rtl/spacequant_top.v", "report.md"})
+                        "export/hls/top.cpp", "export/rtl/spacequant_top.v", "compare/b1/comparison.json",
+                        "compare/b0.7/comparison.json", "compare/pareto_kbits.png", "compare/pareto.md", "report.md"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
   // The qat sweep measured the two layers asked for and its two baselines; ptq every
@@ -123,7 +125,9 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
                         "its row equals the allocated model's on the same frames", "the integer graph equals the exact evaluation on all",
                         " 0 of ", "Bit-width map", "Folding and resources", "Stage times", ".png",
                         "Sensitivity methods", "Rank agreement", "Allocation against the paper map",
-                        "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18"})
+                        "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18",
+                        "Does the allocation beat maps of equal cost?", "0.7 of the paper map's weight memory",
+                        "against random_1 **", "against paper **", "compare/pareto_kbits.png"})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
   // A second resume has nothing left to do.
@@ -167,6 +171,17 @@ TEST(Study, BadInputIsNamed) {
   EXPECT_NE(r.rc, 0);
   EXPECT_NE(r.output.find("--force"), std::string::npos) << r.output;
   EXPECT_TRUE(fs::exists(root + "/busy/file"));
+  // The compare stage's knobs and a method the sensitivity stage does not run.
+  for (const auto& [args, named] : std::vector<std::pair<std::string, std::string>>{
+           {"--compare-budgets 1.0,x", "'x' is not a number"},
+           {"--compare-budgets 1.5", "1.5 is not a fraction"},
+           {"--compare-seeds 0", "--compare-seeds 0"},
+           {"--allocation-method hessian-int8", "'hessian-int8': allowed: qat, ptq, hessian"}}) {
+    r = run_cli("study --data " + root + " --out " + root + "/y " + args);
+    EXPECT_NE(r.rc, 0) << args;
+    EXPECT_NE(r.output.find(named), std::string::npos) << args << "\n" << r.output;
+    EXPECT_FALSE(fs::exists(root + "/y/study.json")) << args;  // refused before anything is written
+  }
 }
 
 }  // namespace
