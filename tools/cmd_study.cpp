@@ -1,5 +1,4 @@
 #include <cstdio>
-#include <sstream>
 
 #include "cli_common.h"
 #include "commands.h"
@@ -71,20 +70,7 @@ int study(int argc, char** argv) {
   if (r.count("hessian-samples")) c.hessian_samples = r["hessian-samples"].as<int>();
   if (r.count("compare-budgets")) {
     const std::string text = r["compare-budgets"].as<std::string>();
-    c.compare_budgets.clear();
-    std::stringstream list(text == "none" ? "" : text);
-    for (std::string item; std::getline(list, item, ',');) {
-      size_t used = 0;
-      double f = 0;
-      try {
-        f = std::stod(item, &used);
-      } catch (const std::exception&) {
-        used = 0;
-      }
-      SQ_CHECK(used == item.size() && used > 0, "--compare-budgets '" << text << "': '" << item
-                                                                       << "' is not a number (e.g. 1.0,0.7 or none)");
-      c.compare_budgets.push_back(f);
-    }
+    c.compare_budgets = text == "none" ? std::vector<double>{} : parse_number_list("compare-budgets", text);
   }
   if (r.count("compare-seeds")) c.compare_seeds = r["compare-seeds"].as<int>();
   if (r.count("compare-random")) c.compare_random = r["compare-random"].as<int>();
