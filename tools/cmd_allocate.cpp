@@ -29,7 +29,7 @@ int allocate(int argc, char** argv) {
   o.add_options()
     ("sensitivity", "sweep directory, results.jsonl or results.csv", cxxopts::value<std::string>())
     ("out", "bit-width config JSON to write", cxxopts::value<std::string>())
-    ("method", "whose rows: qat, ptq or hessian", cxxopts::value<std::string>()->default_value("qat"))
+    ("method", "whose rows: qat, ptq, ptq-raw, hessian or hessian-int8", cxxopts::value<std::string>()->default_value("qat"))
     ("policy", "paper or budget", cxxopts::value<std::string>()->default_value("paper"))
     ("weight-kbits", "budget: total weight memory in kbits", cxxopts::value<double>())
     ("budget-of", "budget: what this bit-width config uses (weight memory; with --fpga its LUT and BRAM18); "

@@ -19,7 +19,8 @@ int run(int argc, char** argv) {
                      "plus one baseline run. One JSON line per finished run in OUT/results.jsonl; restarts skip them.");
   o.add_options()
     ("out", "sweep directory (shared by all shards)", cxxopts::value<std::string>())
-    ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training), hessian "
+    ("method", "qat (probe + QAT, the paper's), ptq (probe + batch-norm re-estimation, no training), ptq-raw (the "
+               "probe alone, batch norm as trained), hessian "
                "(HAWQ-V2 trace x quantization error) or hessian-int8 (the trace on the int8 QAT model x the error "
                "batch norm cannot absorb)", cxxopts::value<std::string>()->default_value("qat"))
     ("probe", "weight:B (1 = binarized) or act:B; several, e.g. weight:1,2,4 (every layer at each: per-bit probes)",
@@ -28,7 +29,7 @@ int run(int argc, char** argv) {
                "that merge reports as the method's reliability", cxxopts::value<int>()->default_value("0"))
     ("baseline-repeats", "baseline runs with seeds seed, seed+1, ...: their spread is the noise",
      cxxopts::value<int>()->default_value("2"))
-    ("ptq-images", "ptq: batch-norm re-estimation images (0: none, the probe's raw effect with the trained statistics)",
+    ("ptq-images", "ptq: batch-norm re-estimation images (none: --method ptq-raw)",
      cxxopts::value<int>()->default_value("256"))
     ("hessian-samples", "hessian: Hutchinson samples (one batch and Rademacher vector each)",
      cxxopts::value<int>()->default_value("32"))

@@ -130,13 +130,18 @@ struct PtqProbe::Impl {
   Split split;
   ModelConfig model;
   torch::Device device{torch::kCPU};
+  SweepMethod method = SweepMethod::Ptq;
   MobileURSONet reference{nullptr};  // the int8 model every probe starts from
   std::unique_ptr<DataLoader> val;
 };
 
-PtqProbe::PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base) : impl_(std::make_unique<Impl>()) {
+PtqProbe::PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base, SweepMethod method)
+    : impl_(std::make_unique<Impl>()) {
+  SQ_CHECK(method == SweepMethod::Ptq || method == SweepMethod::PtqRaw,
+           "PtqProbe: method " << sweep_method_name(method) << " is not a post-training probe");
   Impl& m = *impl_;
   m.c = c;
+  m.method = method;
   m.ds = open_dataset(c.data);
   m.split = make_split(m.ds, c.split_seed);
   m.device = parse_device(c.device);
@@ -166,11 +171,11 @@ SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
   }
   DataLoader subset(m.split.train, m.ds.camera,
                     loader_options(m.c, m.model, true, m.c.split_seed + 7919 * (row.repeat + 1)));
-  if (m.c.ptq_images > 0) reestimate_batch_norm(model, subset, m.c.ptq_images, m.device);
+  if (m.method == SweepMethod::Ptq) reestimate_batch_norm(model, subset, m.c.ptq_images, m.device);
   const OrientationBins bins(m.model.ori_bins);
   fill_metrics(row, evaluate(model, *m.val, bins, m.device));
   row.val_loss = validation_loss(model, *m.val, bins, m.device);
-  row.method = sweep_method_name(SweepMethod::Ptq);
+  row.method = sweep_method_name(m.method);
   row.epochs = 0;
   return row;
 }

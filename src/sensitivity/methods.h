@@ -4,9 +4,9 @@
 //                    activations) lowered, batch norm re-estimated on a few hundred
 //                    training images (cumulative average, as AdaBN), then the validation
 //                    ESA and loss. Seconds per layer. Baseline repeats re-estimate on
-//                    another subset: their spread is the method's noise. With 0
-//                    re-estimation images the probe's raw effect (batch norm as trained:
-//                    what a Hessian's Taylor expansion predicts).
+//                    another subset: their spread is the method's noise. ptq-raw: no
+//                    re-estimation, the probe's raw effect (batch norm as trained: what a
+//                    Hessian's Taylor expansion predicts).
 //   hessian_rows     HAWQ-V2: Omega_l(b) = Tr(H_l) / n_l * ||Q_b(W_l) - W_l||^2 with the
 //                    trace from Hutchinson's estimator, E[v^T H v] over Rademacher v, H v by
 //                    double backward of the Float32 loss; one pass gives every layer. The
@@ -37,7 +37,7 @@ struct EstimatorConfig {
   ModelConfig model;  // image size from here when set, width and bins from init
   uint64_t split_seed = 1001;  // the split the QAT runs use
   int batch = 16;
-  int ptq_images = 256;        // batch-norm re-estimation images (0: none, the probe's raw effect)
+  int ptq_images = 256;        // batch-norm re-estimation images
   int calib_steps = 8;         // ptq from a Float32 init: calibration batches
   int hessian_samples = 32;    // Hutchinson samples (one Rademacher vector per batch)
   int workers = 2;
@@ -46,7 +46,8 @@ struct EstimatorConfig {
 
 class PtqProbe {
  public:
-  PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base);
+  // `method` ptq or ptq-raw (no batch-norm re-estimation).
+  PtqProbe(const EstimatorConfig& c, const BitWidthConfig& base, SweepMethod method = SweepMethod::Ptq);
   ~PtqProbe();
   // The base config with `row`'s probe applied to its layer (none for a baseline);
   // `repeat` picks the re-estimation subset. Fills the row's metrics and val_loss.

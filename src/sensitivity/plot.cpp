@@ -229,14 +229,20 @@ void per_bit_tables(std::ostringstream& os, const std::vector<SweepRow>& rows) {
   const auto checks = per_bit_checks(rows);
   if (checks.empty()) return;
   os << "## Hessian predictions against measured per-bit drops\n\n"
-        "The layers ptq probed at two or more weight bit widths: the measured validation-loss increase (probe - mean "
-        "ptq baseline, batch norm re-estimated) against each Hessian method's predicted increase at the same bits.\n\n"
-        "| method | layers | points | Spearman rho (all points) | Spearman over layers, per bit width | median "
-        "predicted / measured |\n|---|---|---|---|---|---|\n";
-  std::map<std::pair<int, int>, std::map<std::string, double>> predicted;  // (layer, bits) -> method -> prediction
-  std::map<std::pair<int, int>, double> measured;
+        "The layers a post-training probe measured at two or more weight bit widths: the validation-loss increase "
+        "(probe - mean baseline; ptq: batch norm re-estimated, ptq-raw: as trained) against each Hessian method's "
+        "predicted increase at the same bits.\n\n"
+        "| method | measured by | layers | points | Spearman rho (all points) | Spearman over layers, per bit width | "
+        "median predicted / measured |\n|---|---|---|---|---|---|---|\n";
+  std::vector<std::string> columns;  // "measured: ptq", "hessian", ... in first-seen order
+  std::map<std::pair<int, int>, std::map<std::string, double>> cells;  // (layer, bits) -> column -> value
+  const auto column = [&](const std::string& name) {
+    if (std::find(columns.begin(), columns.end(), name) == columns.end()) columns.push_back(name);
+    return name;
+  };
   for (const auto& c : checks) {
-    os << "| " << c.method << " | " << c.layers << " | " << c.points.size() << " | " << fmt_rho(c.rho) << " | ";
+    os << "| " << c.method << " | " << c.measured_by << " | " << c.layers << " | " << c.points.size() << " | "
+       << fmt_rho(c.rho) << " | ";
     bool first = true;
     for (const auto& [bits, rho] : c.rho_at_bits) {
       os << (first ? "" : ", ") << bits << " bits " << fmt_rho(rho);
@@ -246,24 +252,23 @@ void per_bit_tables(std::ostringstream& os, const std::vector<SweepRow>& rows) {
     char ratio[32];
     std::snprintf(ratio, sizeof ratio, "%.3g", c.median_ratio);
     os << " | " << (std::isnan(c.median_ratio) ? "-" : ratio) << " |\n";
+    const std::string measured = column("measured: " + c.measured_by), predicted = column(c.method);
     for (const auto& p : c.points) {
-      predicted[{p.layer, p.bits}][c.method] = p.predicted;
-      measured[{p.layer, p.bits}] = p.measured;
+      cells[{p.layer, p.bits}][measured] = p.measured;
+      cells[{p.layer, p.bits}][predicted] = p.predicted;
     }
   }
-  os << "\n| layer | weight bits | measured | ";
-  for (const auto& c : checks) os << c.method << " | ";
-  os << "\n|---|---|---|";
-  for (size_t i = 0; i < checks.size(); ++i) os << "---|";
+  os << "\n| layer | weight bits | ";
+  for (const auto& name : columns) os << name << " | ";
+  os << "\n|---|---|";
+  for (size_t i = 0; i < columns.size(); ++i) os << "---|";
   os << "\n";
   char buf[64];
-  for (const auto& [key, m] : measured) {
-    std::snprintf(buf, sizeof buf, "%+.4g", m);
-    os << "| " << key.first << " | " << key.second << " | " << buf << " | ";
-    for (const auto& c : checks) {
-      const auto& p = predicted[key];
-      if (const auto it = p.find(c.method); it != p.end()) {
-        std::snprintf(buf, sizeof buf, "%.4g", it->second);
+  for (const auto& [key, row] : cells) {
+    os << "| " << key.first << " | " << key.second << " | ";
+    for (const auto& name : columns) {
+      if (const auto it = row.find(name); it != row.end()) {
+        std::snprintf(buf, sizeof buf, name.rfind("measured", 0) == 0 ? "%+.4g" : "%.4g", it->second);
         os << buf << " | ";
       } else {
         os << "- | ";

@@ -206,49 +206,52 @@ std::vector<MethodAgreement> method_agreements(const std::vector<MethodRanking>&
 }
 
 std::vector<PerBitCheck> per_bit_checks(const std::vector<SweepRow>& rows) {
-  const std::string ptq = sweep_method_name(SweepMethod::Ptq);
-  std::vector<double> base_loss;
-  for (const auto& r : rows)
-    if (r.method == ptq && r.is_baseline() && r.val_loss > 0) base_loss.push_back(r.val_loss);
-  if (base_loss.empty()) return {};
-  const double base = mean_of(base_loss);
   const std::vector<SweepRow> merged = mean_over_repeats(rows);
-  std::map<int, std::map<int, double>> measured;  // layer -> bits -> val loss increase
-  for (const auto& r : merged) {
-    if (r.method != ptq || r.is_baseline()) continue;
-    const Probe p = Probe::parse(r.probe);
-    if (p.kind == Probe::Kind::Weight && p.bits < 8) measured[r.layer][p.bits] = r.val_loss - base;
-  }
   std::vector<PerBitCheck> out;
-  for (SweepMethod m : all_sweep_methods()) {
-    if (!predicts_loss(m)) continue;
-    PerBitCheck c;
-    c.method = sweep_method_name(m);
-    std::set<int> seen;
+  for (SweepMethod by : {SweepMethod::Ptq, SweepMethod::PtqRaw}) {
+    const std::string probe_method = sweep_method_name(by);
+    std::vector<double> base_loss;
+    for (const auto& r : rows)
+      if (r.method == probe_method && r.is_baseline() && r.val_loss > 0) base_loss.push_back(r.val_loss);
+    if (base_loss.empty()) continue;
+    const double base = mean_of(base_loss);
+    std::map<int, std::map<int, double>> measured;  // layer -> bits -> val loss increase
     for (const auto& r : merged) {
-      if (r.method != c.method || r.is_baseline() || !seen.insert(r.layer).second) continue;
-      const auto it = measured.find(r.layer);
-      if (it == measured.end() || it->second.size() < 2) continue;
-      ++c.layers;
-      for (const auto& [bits, d] : it->second)
-        if (const auto p = r.predicted_delta.find(bits); p != r.predicted_delta.end())
-          c.points.push_back({r.layer, bits, d, p->second});
+      if (r.method != probe_method || r.is_baseline()) continue;
+      const Probe p = Probe::parse(r.probe);
+      if (p.kind == Probe::Kind::Weight && p.bits < 8) measured[r.layer][p.bits] = r.val_loss - base;
     }
-    if (c.points.empty()) continue;
-    std::vector<double> xm, xp, ratios;
-    std::map<int, std::pair<std::vector<double>, std::vector<double>>> at_bits;
-    for (const auto& p : c.points) {
-      xm.push_back(p.measured);
-      xp.push_back(p.predicted);
-      at_bits[p.bits].first.push_back(p.measured);
-      at_bits[p.bits].second.push_back(p.predicted);
-      if (p.measured > 0) ratios.push_back(p.predicted / p.measured);
+    for (SweepMethod m : all_sweep_methods()) {
+      if (!predicts_loss(m)) continue;
+      PerBitCheck c;
+      c.method = sweep_method_name(m);
+      c.measured_by = probe_method;
+      std::set<int> seen;
+      for (const auto& r : merged) {
+        if (r.method != c.method || r.is_baseline() || !seen.insert(r.layer).second) continue;
+        const auto it = measured.find(r.layer);
+        if (it == measured.end() || it->second.size() < 2) continue;
+        ++c.layers;
+        for (const auto& [bits, d] : it->second)
+          if (const auto p = r.predicted_delta.find(bits); p != r.predicted_delta.end())
+            c.points.push_back({r.layer, bits, d, p->second});
+      }
+      if (c.points.empty()) continue;
+      std::vector<double> xm, xp, ratios;
+      std::map<int, std::pair<std::vector<double>, std::vector<double>>> at_bits;
+      for (const auto& p : c.points) {
+        xm.push_back(p.measured);
+        xp.push_back(p.predicted);
+        at_bits[p.bits].first.push_back(p.measured);
+        at_bits[p.bits].second.push_back(p.predicted);
+        if (p.measured > 0) ratios.push_back(p.predicted / p.measured);
+      }
+      c.rho = spearman(xm, xp);
+      for (const auto& [bits, v] : at_bits)
+        if (v.first.size() >= 3) c.rho_at_bits[bits] = spearman(v.first, v.second);
+      c.median_ratio = median(ratios);
+      out.push_back(std::move(c));
     }
-    c.rho = spearman(xm, xp);
-    for (const auto& [bits, v] : at_bits)
-      if (v.first.size() >= 3) c.rho_at_bits[bits] = spearman(v.first, v.second);
-    c.median_ratio = median(ratios);
-    out.push_back(std::move(c));
   }
   return out;
 }

@@ -76,15 +76,17 @@ struct PerBitPoint {
   double predicted = 0;  // the Hessian method's predicted loss increase at these bits
 };
 struct PerBitCheck {
-  std::string method;  // hessian or hessian-int8
+  std::string method;       // hessian or hessian-int8
+  std::string measured_by;  // ptq (batch norm re-estimated) or ptq-raw
   std::vector<PerBitPoint> points;
   int layers = 0;
   double rho = kNaN;                   // Spearman over all (layer, bits) points
   std::map<int, double> rho_at_bits;   // bits -> Spearman over the layers (3 or more)
   double median_ratio = kNaN;          // median of predicted / measured where measured > 0
 };
-// For each Hessian method: the layers ptq probed at two or more weight bit widths (below
-// 8), each probe against the prediction at its bits; needs ptq baselines with val loss.
+// For each measuring method (ptq, ptq-raw) with baselines that have a val loss, and each
+// Hessian method: the layers the probe measured at two or more weight bit widths (below
+// 8), each probe against the prediction at its bits.
 std::vector<PerBitCheck> per_bit_checks(const std::vector<SweepRow>& rows);
 
 }  // namespace sq

@@ -41,6 +41,7 @@ const char* sweep_method_name(SweepMethod m) {
   switch (m) {
     case SweepMethod::Qat: return "qat";
     case SweepMethod::Ptq: return "ptq";
+    case SweepMethod::PtqRaw: return "ptq-raw";
     case SweepMethod::Hessian: return "hessian";
     case SweepMethod::HessianInt8: return "hessian-int8";
   }
@@ -48,7 +49,7 @@ const char* sweep_method_name(SweepMethod m) {
 }
 
 const std::vector<SweepMethod>& all_sweep_methods() {
-  static const std::vector<SweepMethod> all{SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::Hessian,
+  static const std::vector<SweepMethod> all{SweepMethod::Qat, SweepMethod::Ptq, SweepMethod::PtqRaw, SweepMethod::Hessian,
                                             SweepMethod::HessianInt8};
   return all;
 }
@@ -60,7 +61,7 @@ SweepMethod parse_sweep_method(const std::string& text) {
   for (SweepMethod m : all_sweep_methods())
     if (text == sweep_method_name(m)) return m;
   SQ_FAIL("--method '" << text << "': allowed: qat (probe + QAT fine-tuning, the paper's), ptq (probe + batch-norm "
-                                  "re-estimation, no training), hessian (HAWQ-V2 trace x quantization error), "
+                                  "re-estimation, no training), ptq-raw (the probe without the re-estimation), hessian (HAWQ-V2 trace x quantization error), "
                                   "hessian-int8 (the trace on the int8 QAT model x the error batch norm cannot absorb)");
 }
 

@@ -23,16 +23,18 @@ struct Probe {
 // How a row measured its layer's sensitivity (sensitivity/methods.h):
 //   qat      the paper's: probe the layer, QAT fine-tune, ESA on the validation split;
 //   ptq      probe the layer of the int8 model, re-estimate batch norm, evaluate (no training);
+//   ptq-raw  the same without the re-estimation: the probe's raw effect (batch norm as
+//            trained), what a Hessian's Taylor expansion describes;
 //   hessian  HAWQ-V2 as published: Hutchinson trace of the Float32 loss Hessian of the
 //            layer's weights times the weights' quantization error ||Q_b(W) - W||^2, a
 //            predicted loss increase per bit width;
 //   hessian-int8  the same on the int8 QAT model (its fake quantizers on), with the error
 //            left after the per-channel rescale that batch norm absorbs.
-enum class SweepMethod { Qat, Ptq, Hessian, HessianInt8 };
+enum class SweepMethod { Qat, Ptq, PtqRaw, Hessian, HessianInt8 };
 const char* sweep_method_name(SweepMethod m);
 SweepMethod parse_sweep_method(const std::string& text);  // errors name the value and the methods
-const std::vector<SweepMethod>& all_sweep_methods();      // qat, ptq, hessian, hessian-int8
-// hessian and hessian-int8 predict a loss increase per bit width; qat and ptq measure ESA.
+const std::vector<SweepMethod>& all_sweep_methods();      // qat, ptq, ptq-raw, hessian, hessian-int8
+// hessian and hessian-int8 predict a loss increase per bit width; qat and the ptq methods measure ESA.
 bool predicts_loss(SweepMethod m);
 bool predicts_loss(const std::string& method_name);
 

@@ -200,7 +200,8 @@ SweepSummary run_sweep(const SweepConfig& c) {
   SQ_CHECK(!c.init.empty(), "sensitivity run: --init CKPT (the Float32 model every run starts from) is required");
   SQ_CHECK(c.baseline_repeats >= 1, "--baseline-repeats " << c.baseline_repeats << ": at least 1");
   SQ_CHECK(c.repeat >= 0, "--repeat " << c.repeat << ": 0 or more");
-  SQ_CHECK(c.ptq_images >= 0, "--ptq-images " << c.ptq_images << ": 0 (no batch-norm re-estimation) or more");
+  SQ_CHECK(c.method != SweepMethod::Ptq || c.ptq_images >= 1,
+           "--ptq-images " << c.ptq_images << ": at least 1 (without re-estimation: --method ptq-raw)");
   SQ_CHECK(!c.probes.empty(), "sensitivity run: no --probe");
   const bool hessian = predicts_loss(c.method);
   SQ_CHECK(!hessian || (c.probes.size() == 1 && c.probes[0].kind == Probe::Kind::Weight),
@@ -278,7 +279,8 @@ SweepSummary run_sweep(const SweepConfig& c) {
                  c.hessian_samples, seconds);
   } else if (todo > 0) {
     std::unique_ptr<PtqProbe> ptq;
-    if (c.method == SweepMethod::Ptq) ptq = std::make_unique<PtqProbe>(estimator_config(c, model), base);
+    if (c.method == SweepMethod::Ptq || c.method == SweepMethod::PtqRaw)
+      ptq = std::make_unique<PtqProbe>(estimator_config(c, model), base, c.method);
     for (const auto& p : plan) {
       if (done.count(p.row.key())) {
         ++s.skipped;

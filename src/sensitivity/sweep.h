@@ -2,6 +2,7 @@
 // config with that layer probed (weights binarized by default) and measured by a method:
 //   qat      QAT fine-tuned from --init and evaluated on the validation split (the paper's);
 //   ptq      the int8 model probed, batch norm re-estimated, evaluated (sensitivity/methods.h);
+//   ptq-raw  the same without the re-estimation;
 //   hessian  HAWQ-V2's trace x quantization error (sensitivity/methods.h);
 //   hessian-int8  the same on the int8 QAT model with the error batch norm cannot absorb.
 // Plus baseline runs of the base config: `baseline_repeats` of them, each with its own

@@ -265,6 +265,19 @@ TEST(SweepMethods, HessianInt8WithRepeatsAndPerBitProbes) {
   EXPECT_EQ(checks[0].method, "hessian-int8");
   EXPECT_EQ(checks[0].layers, 2);
   EXPECT_EQ(checks[0].points.size(), 4u);
+  // The raw probe is its own method in the same directory: nothing of ptq's is skipped
+  // for it or averaged into it, and it is checked against the Hessian separately.
+  c.method = sq::SweepMethod::PtqRaw;
+  c.repeat = 0;
+  const auto raw = sq::run_sweep(c);
+  EXPECT_EQ(raw.ran, 6);
+  const auto both = sq::per_bit_checks(raw.rows);
+  ASSERT_EQ(both.size(), 2u);
+  EXPECT_EQ(both[1].measured_by, "ptq-raw");
+  c.method = sq::SweepMethod::Ptq;
+  c.ptq_images = 0;
+  EXPECT_THAT([&] { sq::run_sweep(c); },
+              testing::ThrowsMessage<std::runtime_error>(testing::HasSubstr("--method ptq-raw")));
   c.method = sq::SweepMethod::Hessian;
   EXPECT_THROW(sq::run_sweep(c), std::runtime_error);  // a Hessian predicts every bit width: one probe
 }
@@ -359,6 +372,7 @@ TEST(Ranking, HessianPredictionsAgainstPtqPerBitDrops) {
   const auto checks = sq::per_bit_checks(rows);
   ASSERT_EQ(checks.size(), 2u);
   EXPECT_EQ(checks[0].method, "hessian");
+  EXPECT_EQ(checks[0].measured_by, "ptq");
   EXPECT_EQ(checks[0].layers, 3);
   EXPECT_EQ(checks[0].points.size(), 6u);
   EXPECT_NEAR(checks[0].rho, 1.0, 1e-12);
@@ -371,8 +385,18 @@ TEST(Ranking, HessianPredictionsAgainstPtqPerBitDrops) {
   sq::write_sweep_report(dir + "/report.md", rows);
   const std::string md = sq::read_text_file(dir + "/report.md");
   EXPECT_THAT(md, testing::HasSubstr("## Hessian predictions against measured per-bit drops"));
-  EXPECT_THAT(md, testing::HasSubstr("| hessian | 3 | 6 | 1.00 | 2 bits 1.00, 4 bits 1.00 | 2 |"));
+  EXPECT_THAT(md, testing::HasSubstr("| hessian | ptq | 3 | 6 | 1.00 | 2 bits 1.00, 4 bits 1.00 | 2 |"));
   EXPECT_THAT(md, testing::HasSubstr("| 0 | 2 | +1 | 2 | 1 |"));
+  // The raw probe (no re-estimation) is its own measurement: checked separately, never
+  // averaged with the re-estimated one.
+  auto raw = rows;
+  for (auto& r : raw)
+    if (r.method == "ptq") r.method = "ptq-raw";
+  rows.insert(rows.end(), raw.begin(), raw.end());
+  const auto both = sq::per_bit_checks(rows);
+  ASSERT_EQ(both.size(), 4u);
+  EXPECT_EQ(both[2].measured_by, "ptq-raw");
+  EXPECT_NEAR(both[2].median_ratio, 2.0, 1e-9);
 }
 
 }  // namespace
