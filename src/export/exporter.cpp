@@ -12,6 +12,8 @@
 #include "export/hls/codegen.h"
 #include "export/rtl/codegen.h"
 #include "export/hls/finn_config.h"
+#include "export/finn/build_script.h"
+#include "export/finn/streamlined_model.h"
 #include "export/dataflow/units.h"
 #include "export/int_format.h"
 #include "export/passes.h"
@@ -83,10 +85,18 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       const std::string sub = join_path(dir.path(), "finn");
       std::filesystem::create_directories(sub);
       write_qonnx(frontend, join_path(sub, "model.onnx"), true, o.qonnx_batch, QonnxInput::Codes);
-      write_json_atomic(join_path(sub, "folding_config.json"),
-                        finn_folding_config(finn_nodes(*result.folding, *result.fifos)));
-      result.files.push_back("finn/model.onnx");
-      result.files.push_back("finn/folding_config.json");
+      write_finn_streamlined_model(result.graph, join_path(sub, "model_streamlined.onnx"));
+      const std::vector<FinnNode> nodes = finn_nodes(*result.folding, *result.fifos);
+      write_json_atomic(join_path(sub, "folding_config.json"), finn_folding_config(nodes));
+      FinnBuildSettings build;
+      build.finn_board = finn_board_name(board.name);
+      build.part = board.part;
+      build.clock_mhz = o.clock_mhz;
+      build.target_fps = o.target_fps;
+      build.hardware_nodes = static_cast<int64_t>(nodes.size());
+      write_file_atomic(join_path(sub, "build.py"), finn_build_script(build));
+      for (const char* f : {"finn/model.onnx", "finn/model_streamlined.onnx", "finn/folding_config.json", "finn/build.py"})
+        result.files.push_back(f);
       formats.push_back("finn");
     } else if (f == ExportFormat::Qonnx) {
       write_qonnx(frontend, join_path(dir.path(), "model.onnx"), o.backbone_only, o.qonnx_batch);

@@ -12,8 +12,11 @@
 //                       the module library, spacequant_top.v, mem/*.memh, vivado.tcl, design.json,
 //                       the Verilator test bench (export/rtl/codegen.h; rtlsim.h runs it)
 //   DIR/finn/           --format finn: model.onnx (the backbone's QONNX with UINT8 code
-//                       input, no input Quant: what FINN's ConvertQONNXtoFINN takes) and
-//                       folding_config.json (FINN's node names; export/hls/finn_config.h)
+//                       input, no input Quant: what FINN's ConvertQONNXtoFINN takes),
+//                       model_streamlined.onnx (the integer graph in FINN's streamlined
+//                       form: export/finn/streamlined_model.h), folding_config.json (FINN's
+//                       node names; export/hls/finn_config.h) and build.py (FINN's
+//                       build_dataflow for them: export/finn/build_script.h)
 //   DIR/export.json     what was exported: checkpoint, bit widths, formats, files
 #pragma once
 

@@ -2,8 +2,7 @@
 
 #include <onnx/onnx_pb.h>
 
-#include <set>
-
+#include "export/onnx_builder.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -14,17 +13,9 @@ namespace {
 class QonnxBuilder {
  public:
   QonnxBuilder(const ExportGraph& g, int64_t batch, QonnxInput input)
-      : g_(g), batch_(batch), input_(input), graph_(model_.mutable_graph()) {
+      : g_(g), batch_(batch), input_(input), graph_(model_.mutable_graph()), w_(graph_) {
     SQ_CHECK(batch >= 1, "export --format qonnx: batch " << batch << " must be at least 1");
-    model_.set_ir_version(7);
-    model_.set_producer_name("spacequant");
-    auto* std_ops = model_.add_opset_import();
-    std_ops->set_domain("");
-    std_ops->set_version(11);
-    auto* qonnx_ops = model_.add_opset_import();
-    qonnx_ops->set_domain(kQonnxDomain);
-    qonnx_ops->set_version(1);
-    graph_->set_name("mobile_ursonet_quant");
+    start_qonnx_model(model_, "mobile_ursonet_quant");
   }
 
   std::string build(bool backbone_only) {
@@ -59,61 +50,24 @@ class QonnxBuilder {
  private:
   // A float tensor [batch, dims...].
   void tensor_info(onnx::ValueInfoProto* v, const std::string& name, const std::vector<int64_t>& dims) const {
-    v->set_name(name);
-    auto* t = v->mutable_type()->mutable_tensor_type();
-    t->set_elem_type(onnx::TensorProto::FLOAT);
-    auto* shape = t->mutable_shape();
-    shape->add_dim()->set_dim_value(batch_);
-    for (int64_t d : dims) shape->add_dim()->set_dim_value(d);
+    std::vector<int64_t> batched{batch_};
+    batched.insert(batched.end(), dims.begin(), dims.end());
+    OnnxGraphWriter::tensor_info(v, name, batched);
   }
 
-  // A float32 initializer, added once per name.
   const std::string& init(const std::string& name, const std::vector<int64_t>& dims, const std::vector<float>& values) {
-    if (inits_.insert(name).second) {
-      auto* t = graph_->add_initializer();
-      t->set_name(name);
-      t->set_data_type(onnx::TensorProto::FLOAT);
-      for (int64_t d : dims) t->add_dims(d);
-      for (float v : values) t->add_float_data(v);
-    }
-    return name;
+    return w_.init(name, dims, values);
   }
-  const std::string& scalar(const std::string& name, double v) { return init(name, {}, {static_cast<float>(v)}); }
+  const std::string& scalar(const std::string& name, double v) { return w_.scalar(name, v); }
   static std::vector<float> floats(const std::vector<double>& v) { return {v.begin(), v.end()}; }
 
   onnx::NodeProto* node(const std::string& op, const std::string& name, const std::vector<std::string>& inputs,
                         const std::string& output, const std::string& domain = "") {
-    auto* n = graph_->add_node();
-    n->set_op_type(op);
-    n->set_name(name);
-    if (!domain.empty()) n->set_domain(domain);
-    for (const auto& i : inputs) n->add_input(i);
-    n->add_output(output);
-    return n;
+    return w_.node(op, name, inputs, output, domain);
   }
-  static void attr(onnx::NodeProto* n, const std::string& name, int64_t v) {
-    auto* a = n->add_attribute();
-    a->set_name(name);
-    a->set_type(onnx::AttributeProto::INT);
-    a->set_i(v);
-  }
-  static void attr(onnx::NodeProto* n, const std::string& name, float v) {
-    auto* a = n->add_attribute();
-    a->set_name(name);
-    a->set_type(onnx::AttributeProto::FLOAT);
-    a->set_f(v);
-  }
-  static void attr(onnx::NodeProto* n, const std::string& name, const std::string& v) {
-    auto* a = n->add_attribute();
-    a->set_name(name);
-    a->set_type(onnx::AttributeProto::STRING);
-    a->set_s(v);
-  }
-  static void attr(onnx::NodeProto* n, const std::string& name, const std::vector<int64_t>& v) {
-    auto* a = n->add_attribute();
-    a->set_name(name);
-    a->set_type(onnx::AttributeProto::INTS);
-    for (int64_t x : v) a->add_ints(x);
+  template <typename T>
+  static void attr(onnx::NodeProto* n, const std::string& name, const T& v) {
+    OnnxGraphWriter::attr(n, name, v);
   }
 
   onnx::NodeProto* quant(const std::string& name, const std::string& x, const std::string& scale,
@@ -138,11 +92,7 @@ class QonnxBuilder {
       // finn_datatype annotation, as ModelWrapper.set_tensor_datatype writes it), then
       // a Mul by the input quantizer's scale, which FINN's streamlining moves into the
       // first layer's thresholds. For codes the values equal the Quant's output.
-      auto* a = graph_->add_quantization_annotation();
-      a->set_tensor_name(x);
-      auto* kv = a->add_quant_parameter_tensor_names();
-      kv->set_key("finn_datatype");
-      kv->set_value(std::string(n.quant.is_signed ? "INT" : "UINT") + std::to_string(n.quant.bits));
+      w_.annotate(x, "finn_datatype", std::string(n.quant.is_signed ? "INT" : "UINT") + std::to_string(n.quant.bits));
       node("Mul", n.name, {x, scalar(module + ".scale", n.quant.scale)}, n.output);
       return;
     }
@@ -195,7 +145,7 @@ class QonnxBuilder {
   QonnxInput input_;
   onnx::ModelProto model_;
   onnx::GraphProto* graph_;
-  std::set<std::string> inits_;
+  OnnxGraphWriter w_;
 };
 
 }  // namespace

@@ -366,6 +366,14 @@ TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
   EXPECT_TRUE(finn.contains("Defaults") && finn.contains("MVAU_hls_0") && finn.contains("VVAU_hls_0"));
   EXPECT_TRUE(finn.contains("FMPadding_rtl_0") && finn.contains("ConvolutionInputGenerator_rtl_0"));
   EXPECT_TRUE(fs::exists(out + "3/finn/model.onnx"));
+  // FINN's streamlined model and the build script that reads it and the folding config.
+  EXPECT_TRUE(fs::exists(out + "3/finn/model_streamlined.onnx"));
+  const std::string build_py = sq::read_text_file(out + "3/finn/build.py");
+  EXPECT_NE(build_py.find("HARDWARE_NODES = " + std::to_string(finn.size() - 1) + " "), std::string::npos);
+  for (const char* f : {"model_streamlined.onnx", "folding_config.json"}) {
+    EXPECT_NE(build_py.find(std::string("\"") + f + "\""), std::string::npos) << f;
+    EXPECT_TRUE(fs::exists(out + "3/finn/" + f)) << f;
+  }
   EXPECT_TRUE(fs::exists(out + "3/hls/run_hls.tcl"));
   fs::remove_all(out + "6");
   const auto over = run_cli("export --checkpoint " + ckpt + " --out " + out + "6 --format hls --max-utilization 1.5");
