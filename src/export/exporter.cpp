@@ -89,7 +89,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       const std::vector<FinnNode> nodes = finn_nodes(*result.folding, *result.fifos);
       write_json_atomic(join_path(sub, "folding_config.json"), finn_folding_config(nodes));
       FinnBuildSettings build;
-      build.finn_board = finn_board_name(board.name);
+      build.finn_board = board.finn_name;
       build.part = board.part;
       build.clock_mhz = o.clock_mhz;
       build.target_fps = o.target_fps;

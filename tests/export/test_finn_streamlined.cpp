@@ -223,7 +223,9 @@ void expect_streamlined_structure(const sq::ExportGraph& g, const onnx::ModelPro
         EXPECT_EQ(wa.at("tensor_sparsity"), "{'dw': {'kernel_shape': [" + k + ", " + k + "]}}");
         for (int64_t r = 0; r < w.shape[0]; ++r)
           for (int64_t o = 0; o < w.shape[1]; ++o)
-            if (r % w.shape[1] != o) ASSERT_EQ(w.v[r * w.shape[1] + o], 0.0) << n.name();
+            if (r % w.shape[1] != o) {
+              ASSERT_EQ(w.v[r * w.shape[1] + o], 0.0) << n.name();
+            }
       } else {
         EXPECT_EQ(wa.count("tensor_sparsity"), 0u) << n.name();
       }
@@ -295,34 +297,32 @@ TEST(FinnStreamlined, FinnsConversionRulesGiveTheFoldingConfigsNodeNames) {
   const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*model));
   const onnx::ModelProto m = streamlined_model(g);
   const auto& graph = m.graph();
-  std::map<std::string, const onnx::NodeProto*> producer;
   std::map<std::string, int> readers;
+  std::map<std::string, const onnx::NodeProto*> threshold_of;  // value -> the MultiThreshold reading it
   for (const auto& n : graph.node()) {
-    producer[n.output(0)] = &n;
     for (const auto& i : n.input()) ++readers[i];
+    if (n.op_type() == "MultiThreshold") threshold_of[n.input(0)] = &n;
   }
   const auto ann = annotations(graph);
   std::vector<std::string> kinds;
   std::set<const onnx::NodeProto*> absorbed;
   for (const auto& n : graph.node()) {
     if (absorbed.count(&n)) continue;
+    std::string value = n.output(0);  // the hardware node's output
     if (n.op_type() == "Im2Col") {
       if (attribute(n, "pad_amount").ints(0) > 0) kinds.push_back("FMPadding_rtl");
       kinds.push_back("ConvolutionInputGenerator_rtl");
     } else if (n.op_type() == "MatMul") {
       const bool dw = ann.count(n.input(1)) && ann.at(n.input(1)).count("tensor_sparsity");
       kinds.push_back(dw ? "VVAU_hls" : "MVAU_hls");
-      for (const auto& other : graph.node())
-        if (other.op_type() == "MultiThreshold" && other.input(0) == n.output(0)) absorbed.insert(&other);
+      const onnx::NodeProto* mt = threshold_of.at(n.output(0));  // absorbed into the unit
+      absorbed.insert(mt);
+      value = mt->output(0);
     } else if (n.op_type() == "MultiThreshold") {
       kinds.push_back("Thresholding_rtl");
     } else if (n.op_type() == "Add") {
       kinds.push_back("AddStreams_hls");
     }
-    // The hardware node's output: an absorbed MultiThreshold's for a matrix / vector unit.
-    std::string value = n.output(0);
-    for (const auto* a : absorbed)
-      if (a->input(0) == n.output(0)) value = a->output(0);
     if (readers[value] >= 2) kinds.push_back("DuplicateStreams_hls");
   }
   std::map<std::string, int> counter;
@@ -336,11 +336,37 @@ TEST(FinnStreamlined, FinnsConversionRulesGiveTheFoldingConfigsNodeNames) {
   EXPECT_GT(names.size(), 50u);
 }
 
-TEST(FinnStreamlined, AnUnstreamlinedGraphIsRefused) {
+// What FINN cannot express is refused, naming the node: a graph before streamlining, a
+// decreasing threshold channel with no conv whose weights could be negated (after a
+// residual add), a grouped conv that is neither dense nor depthwise.
+TEST(FinnStreamlined, WhatFinnCannotTakeIsANamedError) {
   const auto c = small_config();
   auto model = trained_like("paper", c);
-  const sq::ExportGraph g = sq::build_export_graph(*model);
-  EXPECT_NE(error_of([&] { sq::finn_streamlined_model_bytes(g); }).find("integer graph"), std::string::npos);
+  const sq::ExportGraph front = sq::build_export_graph(*model);
+  EXPECT_NE(error_of([&] { sq::finn_streamlined_model_bytes(front); }).find("integer graph"), std::string::npos);
+  const sq::ExportGraph g = sq::streamline(front);
+  sq::ExportGraph after_add = g;
+  std::string add_mt;
+  for (sq::Node& n : after_add.nodes) {
+    const sq::Node* p = after_add.producer(n.inputs.empty() ? "" : n.inputs[0]);
+    if (n.op == sq::OpType::MultiThreshold && p && p->op == sq::OpType::Add && add_mt.empty()) {
+      n.mt.thresholds.increasing.at(0) = false;
+      add_mt = n.name;
+    }
+  }
+  ASSERT_FALSE(add_mt.empty());
+  const std::string e1 = error_of([&] { sq::finn_streamlined_model_bytes(after_add); });
+  EXPECT_NE(e1.find("'" + add_mt + "' channel 0 decreases"), std::string::npos) << e1;
+  sq::ExportGraph grouped = g;
+  std::string dw;
+  for (sq::Node& n : grouped.nodes)
+    if (n.op == sq::OpType::Conv && n.conv.groups > 1 && dw.empty()) {
+      n.conv.groups = 2;
+      dw = n.name;
+    }
+  ASSERT_FALSE(dw.empty());
+  const std::string e2 = error_of([&] { sq::finn_streamlined_model_bytes(grouped); });
+  EXPECT_NE(e2.find("conv '" + dw + "' has 2 groups"), std::string::npos) << e2;
 }
 
 // build.py: FINN's build_dataflow with our steps, in order, reading the files beside it;
@@ -360,7 +386,9 @@ TEST(FinnBuildScript, NamesItsStepsAndTheFilesBesideIt) {
   EXPECT_EQ(estimates.back(), "step_generate_estimate_reports");
   // Every spacequant step the stages name is defined in the script; every other is FINN's.
   for (const auto& step : bitfile)
-    if (step.rfind("step_spacequant_", 0) == 0) EXPECT_NE(py.find("def " + step + "("), std::string::npos) << step;
+    if (step.rfind("step_spacequant_", 0) == 0) {
+      EXPECT_NE(py.find("def " + step + "("), std::string::npos) << step;
+    }
   EXPECT_EQ(std::vector<std::string>(bitfile.begin(), bitfile.begin() + estimates.size()), estimates);
   for (const char* stage : {"estimates", "codegen", "ip", "bitfile"}) {
     std::string list = "[";
@@ -374,8 +402,8 @@ TEST(FinnBuildScript, NamesItsStepsAndTheFilesBesideIt) {
                          "CLOCK_NS = 5.333333333", "HARDWARE_NODES = 119", "vitis_hls", "vivado"})
     EXPECT_NE(py.find(fn), std::string::npos) << fn;
   EXPECT_EQ(py.find('@'), std::string::npos) << "a placeholder is left";
-  EXPECT_EQ(sq::finn_board_name("ultra96"), "Ultra96");
-  EXPECT_NE(error_of([] { sq::finn_board_name("pynq"); }).find("'pynq'"), std::string::npos);
+  EXPECT_EQ(sq::board_by_name("ultra96").finn_name, "Ultra96");
+  EXPECT_EQ(sq::board_by_name("zcu104").finn_name, "ZCU104");
   EXPECT_NE(error_of([] { sq::finn_build_steps("all"); }).find("'all'"), std::string::npos);
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / "sq_finn_build_script";
   std::filesystem::remove_all(dir);

@@ -27,8 +27,8 @@ int64_t ceil_log2(double x) { return static_cast<int64_t>(std::ceil(std::log2(x)
 }  // namespace
 
 Board board_by_name(const std::string& name) {
-  if (name == "zcu104") return {"zcu104", {230400, 624, 1728, 96}, "xczu7ev-ffvc1156-2-e"};
-  if (name == "ultra96") return {"ultra96", {70560, 432, 360, 0}, "xczu3eg-sbva484-1-e"};
+  if (name == "zcu104") return {"zcu104", {230400, 624, 1728, 96}, "xczu7ev-ffvc1156-2-e", "ZCU104"};
+  if (name == "ultra96") return {"ultra96", {70560, 432, 360, 0}, "xczu3eg-sbva484-1-e", "Ultra96"};
   SQ_FAIL("--board '" << name << "' is not a known board; allowed: zcu104 (230,400 LUT, 624 BRAM18, 1,728 DSP), "
                          "ultra96 (70,560 LUT, 432 BRAM18, 360 DSP)");
 }

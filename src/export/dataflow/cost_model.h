@@ -52,7 +52,8 @@ struct Resources {
 struct Board {
   std::string name;
   Resources capacity;
-  std::string part;  // the FPGA part, as FINN's board map names it
+  std::string part;       // the FPGA part, as FINN's board map names it
+  std::string finn_name;  // FINN's board name (build_dataflow's `board`): "ZCU104", "Ultra96"
 };
 // "zcu104" (230,400 LUT, 624 BRAM18, 1,728 DSP, 96 URAM; xczu7ev-ffvc1156-2-e) or
 // "ultra96" (70,560, 432, 360, 0; xczu3eg-sbva484-1-e);

@@ -6,12 +6,6 @@
 
 namespace sq {
 
-std::string finn_board_name(const std::string& board) {
-  if (board == "zcu104") return "ZCU104";
-  if (board == "ultra96") return "Ultra96";
-  SQ_FAIL("export --format finn: board '" << board << "' has no FINN board name; allowed: zcu104, ultra96");
-}
-
 std::vector<std::string> finn_build_steps(const std::string& stage) {
   std::vector<std::string> steps{"step_spacequant_tidy_up",       "step_spacequant_convert_to_hw",
                                  "step_create_dataflow_partition", "step_specialize_layers",

@@ -18,14 +18,11 @@
 namespace sq {
 
 struct FinnBuildSettings {
-  std::string finn_board;  // FINN's board name: "ZCU104", "Ultra96"
+  std::string finn_board;  // FINN's board name (Board::finn_name): "ZCU104", "Ultra96"
   std::string part;        // its FPGA part
   double clock_mhz = 187.5, target_fps = 250;
   int64_t hardware_nodes = 0;  // FINN nodes the conversion must produce (folding_config.json's entries)
 };
-
-// FINN's name for one of spacequant's boards ("zcu104" -> "ZCU104").
-std::string finn_board_name(const std::string& board);
 
 // The script's text.
 std::string finn_build_script(const FinnBuildSettings& s);

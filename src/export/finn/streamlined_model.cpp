@@ -24,8 +24,7 @@ class FinnStreamlinedBuilder {
 
   std::string build() {
     const Node& in_quant = input_quantizer();
-    input_ = in_quant.output;
-    value(input_, true);
+    value(in_quant.output, true);
     metadata("input_scale", in_quant.quant.scale);
     for (const Node& n : g_.nodes) {
       if (&n == &in_quant) continue;
@@ -80,7 +79,11 @@ class FinnStreamlinedBuilder {
       OnnxGraphWriter::tensor_info(graph_->add_input(), name, nhwc(v.shape));
     else if (name != g_.output)
       OnnxGraphWriter::tensor_info(graph_->add_value_info(), name, nhwc(v.shape));
-    w_.annotate(name, "finn_datatype", (type ? *type : v.type).name());
+    annotate_activation(name, type ? *type : v.type);
+  }
+
+  void annotate_activation(const std::string& name, const IntType& type) {
+    w_.annotate(name, "finn_datatype", type.name());
     w_.annotate(name, "tensor_layout", kNhwc);
   }
 
@@ -134,8 +137,7 @@ class FinnStreamlinedBuilder {
       OnnxGraphWriter::attr(i2c, "dilations", std::vector<int64_t>{1, 1});
       const Value& out = g_.value(n.output);
       OnnxGraphWriter::tensor_info(graph_->add_value_info(), cols, {1, out.shape[1], out.shape[2], rows});
-      w_.annotate(cols, "finn_datatype", in.type.name());
-      w_.annotate(cols, "tensor_layout", kNhwc);
+      annotate_activation(cols, in.type);
       x = cols;
     }
     const std::string weight = w_.init(n.name + ".weight", {rows, oc}, w, OnnxGraphWriter::Storage::Raw);
@@ -188,7 +190,6 @@ class FinnStreamlinedBuilder {
   onnx::ModelProto model_;
   onnx::GraphProto* graph_;
   OnnxGraphWriter w_;
-  std::string input_;
   std::map<std::string, std::vector<bool>> negated_;  // conv output -> its negated channels
 };
 
