@@ -4,9 +4,17 @@
 #   scripts/test.sh --sanitize [ctest args]: the same suite built with AddressSanitizer and
 #   UndefinedBehaviorSanitizer (clang when installed, with the fuzz targets; else gcc)
 #   in ${BUILD_DIR:-build-sanitize}; any sanitizer report fails its test.
+#   scripts/test.sh --under-load [ctest args]: the same suite with two CPU-bound processes
+#   (LOAD_PROCS, default 2) running beside ctest the whole time, stopped by their pids at
+#   the end: a verdict that changes under load is a defect (tests fix their threads).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup-deps.sh
+UNDER_LOAD=0
+if [ "${1:-}" = "--under-load" ]; then
+  shift
+  UNDER_LOAD=1
+fi
 if [ "${1:-}" = "--sanitize" ]; then
   shift
   export BUILD_DIR=${BUILD_DIR:-build-sanitize}
@@ -23,4 +31,14 @@ if [ "${1:-}" = "--sanitize" ]; then
 fi
 scripts/build.sh
 cd "${BUILD_DIR:-build}"
+if [ "$UNDER_LOAD" = 1 ]; then
+  LOAD_PIDS=()
+  stop_load() { kill "${LOAD_PIDS[@]}" 2>/dev/null || true; wait "${LOAD_PIDS[@]}" 2>/dev/null || true; }
+  trap stop_load EXIT
+  for _ in $(seq "${LOAD_PROCS:-2}"); do
+    (while :; do :; done) &
+    LOAD_PIDS+=($!)
+  done
+  echo "test.sh: ${#LOAD_PIDS[@]} CPU-bound processes beside ctest (pids ${LOAD_PIDS[*]})"
+fi
 ctest --output-on-failure -j "${JOBS:-$(nproc)}" "$@"

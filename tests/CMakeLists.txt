@@ -22,8 +22,13 @@ foreach(folder ${TEST_FOLDERS})
         SPACEQUANT_ALLOCATOR_NAME="${SPACEQUANT_ALLOCATOR_ACTIVE}")
       # GOMP_SPINCOUNT as the CLI sets it (util/openmp_wait.h): the suite's hundreds of CLI
       # runs then skip the re-execution; tests/util/test_cpus.cpp clears it to test that.
+      # OMP_NUM_THREADS=1: every test, in process and through the CLI, runs on one fixed
+      # thread unless it passes --threads, so no thread count follows the load of the tests
+      # beside it (ctest -j2) and trained numbers are the same whatever else runs; the
+      # tests of the thread rules and the governor clear it (env -u, unsetenv).
       gtest_discover_tests(test_${name} DISCOVERY_MODE PRE_TEST
-                           PROPERTIES LABELS ${name} TIMEOUT 900 ENVIRONMENT "GOMP_SPINCOUNT=10000")
+                           PROPERTIES LABELS ${name} TIMEOUT 900
+                           ENVIRONMENT "GOMP_SPINCOUNT=10000;OMP_NUM_THREADS=1")
     endif()
   endif()
 endforeach()

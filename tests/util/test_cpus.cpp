@@ -264,6 +264,7 @@ TEST(SharedCpus, ThreadsBesideOtherProcesses) {
 TEST(SharedCpus, ABusyNeighbourLowersTheThreads) {
   const auto cpus = sq::affinity_cpu_list();
   if (cpus.size() < 2) GTEST_SKIP() << "one CPU: one thread, nothing to lower";
+  ::unsetenv("OMP_NUM_THREADS");  // the suite fixes the count (tests/CMakeLists.txt); this tests the adapting one
   const sq::ThreadChoice base = sq::set_threads(0, 1);
   if (!sq::threads_adapt()) GTEST_SKIP() << "the count came from " << base.from << ", which does not adapt";
   const pid_t burner = ::fork();
