@@ -79,6 +79,20 @@ void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c) {
   c.sync_bn = r.count("sync-bn") > 0;
 }
 
+void add_retry_options(cxxopts::Options& options, int retries) {
+  options.add_options("Divergence")
+    ("retries", "restarts of a diverged run (non-finite loss or parameter, collapsed scale) from its last good "
+                "checkpoint at a lower learning rate; 0: a divergence is an error",
+     cxxopts::value<int>()->default_value(std::to_string(retries)))
+    ("retry-lr-factor", "each restart's learning rate, of the one before",
+     cxxopts::value<double>()->default_value("0.3"));
+}
+
+void read_retry_options(const cxxopts::ParseResult& r, TrainConfig& c) {
+  c.retries = r["retries"].as<int>();
+  c.retry_lr_factor = r["retry-lr-factor"].as<double>();
+}
+
 void add_qat_run_options(cxxopts::Options& options, const std::string& milestones) {
   options.add_options("QAT runs")
     ("data", "dataset ROOT[:DOMAIN]", cxxopts::value<std::string>())
@@ -95,6 +109,7 @@ void add_qat_run_options(cxxopts::Options& options, const std::string& milestone
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
   add_thread_options(options);
   add_data_parallel_options(options);
+  add_retry_options(options, 2);
 }
 
 void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t) {
@@ -118,6 +133,7 @@ void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t) {
   t.workers = read_workers(r);
   t.device = r["device"].as<std::string>();
   read_data_parallel_options(r, t);
+  read_retry_options(r, t);
 }
 
 }  // namespace sq::cli

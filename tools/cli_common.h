@@ -30,9 +30,15 @@ int read_workers(const cxxopts::ParseResult& r);  // -1 = auto
 void add_data_parallel_options(cxxopts::Options& options);
 void read_data_parallel_options(const cxxopts::ParseResult& r, TrainConfig& c);
 
+// A diverged run's restarts (train/divergence.h): --retries N (default `retries`) and
+// --retry-lr-factor F.
+void add_retry_options(cxxopts::Options& options, int retries);
+void read_retry_options(const cxxopts::ParseResult& r, TrainConfig& c);
+
 // QAT runs from a Float32 checkpoint (sensitivity run, compare-maps): --data, --init,
 // --epochs, --milestones, --lr, --batch, --image-size (default the checkpoint's: 0),
-// --calib-steps, --seed, --no-augment, --device, and the thread and data-parallel options.
+// --calib-steps, --seed, --no-augment, --device, the thread and data-parallel options, and
+// the retry options with 2 retries: one diverging run does not end the job.
 void add_qat_run_options(cxxopts::Options& options, const std::string& milestones);
 void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t);
 

@@ -45,7 +45,8 @@ int info(int argc, char** argv) {
                         {"model", model_config_to_json(c.meta.model)},
                         {"quantized", c.model->quantized()},
                         {"weights_fnv1a", c.meta.weights_checksum},
-                        {"world_size", c.meta.train_state.is_object() ? c.meta.train_state.value("world_size", 1) : 1}};
+                        {"world_size", c.meta.train_state.is_object() ? c.meta.train_state.value("world_size", 1) : 1},
+                        {"converted_on_load", c.converted}};
     std::cout << j.dump(2) << "\n";
     return 0;
   }

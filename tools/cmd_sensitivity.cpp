@@ -59,8 +59,9 @@ int run(int argc, char** argv) {
   c.keep_checkpoints = r.count("keep-checkpoints") > 0;
   const SweepSummary s = run_sweep(c);
   if (Distributed::instance().rank() == 0)
-    std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s\n", s.ran, s.skipped, s.rows.size(),
-              results_path(c.out).c_str());
+    std::printf("sensitivity: %d runs done now, %d already there; %zu rows in %s%s\n", s.ran, s.skipped, s.rows.size(),
+              results_path(c.out).c_str(),
+              s.diverged ? ("; " + std::to_string(s.diverged) + " diverged (diverged.jsonl)").c_str() : "");
   return 0;
 }
 
@@ -89,7 +90,7 @@ int merge(int argc, char** argv) {
   if (dir.empty()) return 0;
   const auto rows = read_sweep_results(dir);
   write_sweep_csv(join_path(dir, "results.csv"), rows);
-  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r));
+  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r), read_diverged_runs(dir));
   std::printf("wrote %zu rows to %s and the ranking to %s\n", rows.size(), join_path(dir, "results.csv").c_str(),
               join_path(dir, "report.md").c_str());
   return 0;
@@ -103,7 +104,7 @@ int plot(int argc, char** argv) {
   if (dir.empty()) return 0;
   const auto rows = read_sweep_results(dir);
   for (const auto& p : plot_sweep(dir, rows)) std::printf("wrote %s\n", p.c_str());
-  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r));
+  write_sweep_report(join_path(dir, "report.md"), rows, top_k(r), read_diverged_runs(dir));
   std::printf("wrote %s\n", join_path(dir, "report.md").c_str());
   return 0;
 }

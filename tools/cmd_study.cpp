@@ -5,6 +5,7 @@
 #include "data/preprocess.h"
 #include "sensitivity/results.h"
 #include "study/study.h"
+#include "train/trainer.h"
 
 namespace sq::cli {
 
@@ -43,6 +44,7 @@ int study(int argc, char** argv) {
     ("seed", "split, shuffling, augmentation, init", cxxopts::value<uint64_t>())
     ("device", "cpu or cuda[:N]", cxxopts::value<std::string>()->default_value("cpu"));
   add_thread_options(o);
+  add_retry_options(o, 2);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "out");
@@ -85,6 +87,10 @@ int study(int argc, char** argv) {
   if (r.count("seed")) c.seed = r["seed"].as<uint64_t>();
   c.threads = read_threads(r);
   c.workers = read_workers(r);
+  TrainConfig retry;
+  read_retry_options(r, retry);
+  c.retries = retry.retries;
+  c.retry_lr_factor = retry.retry_lr_factor;
   c.device = r["device"].as<std::string>();
   const StudyResult res = run_study(c);
   std::printf("study: %zu stages ran, %zu were done before; report: %s\n", res.ran.size(), res.skipped.size(),

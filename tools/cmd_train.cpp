@@ -46,6 +46,7 @@ int train(int argc, char** argv) {
     ("force", "overwrite a non-empty run directory");
   add_thread_options(o);
   add_data_parallel_options(o);
+  add_retry_options(o, 0);
   cxxopts::ParseResult r;
   if (!parse_or_help(o, argc, argv, r)) return 0;
   require(r, "out");
@@ -85,6 +86,7 @@ int train(int argc, char** argv) {
   c.workers = read_workers(r);
   c.force = r.count("force") > 0;
   read_data_parallel_options(r, c);
+  read_retry_options(r, c);
 
   TrainResult res = sq::train(c);
   if (!res.history.empty() && Distributed::instance().rank() == 0) {

@@ -26,11 +26,26 @@ ActQuantizerImpl::ActQuantizerImpl(const ActQuantOptions& options) : options_(op
   SQ_CHECK(options.bits >= 2 && options.bits <= 8, "activation bits " << options.bits << " not in 2..8");
   const double init = options.init_scale > 0 ? options.init_scale
                                              : (options.is_signed ? 4.0 : 6.0) / static_cast<double>(range().qmax);
-  auto s = torch::full({}, init);
-  scale_ = options.learned ? register_parameter("scale", s) : register_buffer("scale", s);
+  if (options.learned)
+    log_scale_ = register_parameter("log_scale", torch::full({}, std::log(init), torch::kFloat64));
+  else
+    scale_ = register_buffer("scale", torch::full({}, init));
 }
 
-double ActQuantizerImpl::scale_value() const { return scale_.clamp_min(kMinScale).item<double>(); }
+torch::Tensor ActQuantizerImpl::scale_tensor() const {
+  return options_.learned ? torch::exp(log_scale_).to(torch::kFloat32) : scale_;
+}
+
+double ActQuantizerImpl::scale_value() const { return scale_tensor().clamp_min(kMinScale).item<double>(); }
+
+void ActQuantizerImpl::set_scale(double scale) {
+  SQ_CHECK(scale > 0 && std::isfinite(scale), "activation scale " << scale << " must be finite and above 0");
+  torch::NoGradGuard no_grad;
+  if (options_.learned)
+    log_scale_.fill_(std::log(scale));
+  else
+    scale_.fill_(scale);
+}
 
 torch::Tensor ActQuantizerImpl::forward(const torch::Tensor& x) {
   if (calibrating_) {
@@ -53,10 +68,19 @@ torch::Tensor ActQuantizerImpl::forward(const torch::Tensor& x) {
     }
     return y;
   }
-  auto s = scale_.clamp_min(kMinScale);
+  torch::Tensor s;
   if (options_.learned && x.dim() > 0 && x.numel() > 0) {
+    // The value is exactly scale_tensor(); the gradient reaching u is g / s dL/ds (g:
+    // LSQ's gradient scale, s of this step a constant), so SGD's step on u is
+    // -lr g dL/ds / s and s exp(that) = s - lr g dL/ds to first order: LSQ's step on s,
+    // but never through zero.
     const double per_sample = static_cast<double>(x.numel()) / static_cast<double>(x.size(0));
-    s = scale_gradient(s, 1.0 / std::sqrt(per_sample * static_cast<double>(range().qmax)));
+    const double g = 1.0 / std::sqrt(per_sample * static_cast<double>(range().qmax));
+    const torch::Tensor value = scale_tensor().detach();
+    const torch::Tensor zero_with_gradient = (log_scale_ - log_scale_.detach()) * (g / value.to(torch::kFloat64));
+    s = (value + zero_with_gradient.to(torch::kFloat32)).clamp_min(kMinScale);
+  } else {
+    s = scale_tensor().clamp_min(kMinScale);
   }
   auto y = fake_quant_per_tensor(x, s, range());
   if (ActQuantRecorder* r = ActQuantRecorder::current()) r->record(*this, y, scale_value());
@@ -80,8 +104,7 @@ bool ActQuantizerImpl::finish_calibration() {
   double s = p / static_cast<double>(range().qmax);
   if (calibration_ == Calibration::Mse && !candidates_.empty())
     s = candidates_[std::min_element(errors_.begin(), errors_.end()) - errors_.begin()];
-  torch::NoGradGuard no_grad;
-  scale_.fill_(s);
+  set_scale(s);
   return true;
 }
 

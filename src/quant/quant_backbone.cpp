@@ -2,7 +2,10 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
+
 #include "util/error.h"
+#include "util/strings.h"
 
 namespace sq {
 
@@ -87,8 +90,24 @@ int finish_calibration(torch::nn::Module& module) {
 }
 
 bool is_quantizer_state(const std::string& name) {
-  const std::string suffix = ".scale";
-  return name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
+  return ends_with(name, ".scale") || ends_with(name, ".log_scale");
+}
+
+StateDict convert_raw_act_scales(torch::nn::Module& model, StateDict& sd) {
+  const std::string log_suffix = ".log_scale";
+  StateDict raw;
+  for (const auto& p : model.named_parameters()) {
+    if (!ends_with(p.key(), log_suffix) || sd.count(p.key())) continue;
+    auto it = sd.find(p.key().substr(0, p.key().size() - log_suffix.size()) + ".scale");
+    if (it == sd.end() || it->second.dim() != 0) continue;
+    const double scale = it->second.item<double>();
+    SQ_CHECK(scale > 0 && std::isfinite(scale), "'" << it->first << "' = " << scale
+                                                    << ": a learned activation scale must be finite and above 0");
+    sd[p.key()] = torch::log(it->second.to(torch::kFloat64));
+    raw.insert(*it);
+    sd.erase(it);
+  }
+  return raw;
 }
 
 }  // namespace sq

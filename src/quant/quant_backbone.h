@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "models/backbone.h"
+#include "models/state_dict.h"
 #include "quant/act_quantizer.h"
 #include "quant/bitwidth_config.h"
 #include "quant/weight_quantizer.h"
@@ -57,5 +58,11 @@ int finish_calibration(torch::nn::Module& module);
 
 // True for the parameter / buffer names that quantizers add (absent from Float32 models).
 bool is_quantizer_state(const std::string& name);
+
+// A state dict written before the log-domain activation scales holds a learned one as
+// the raw float32 "X.scale" where `model` has "X.log_scale": each becomes log(scale) in
+// float64 (exp of it rounds back to the same float32 scale). Returns the raw entries it
+// replaced; errors name a raw scale that is not above 0 or not finite.
+StateDict convert_raw_act_scales(torch::nn::Module& model, StateDict& sd);
 
 }  // namespace sq

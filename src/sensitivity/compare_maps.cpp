@@ -21,6 +21,7 @@
 #include "sensitivity/controls.h"
 #include "sensitivity/paired_stats.h"
 #include "train/checkpoint.h"
+#include "train/divergence.h"
 #include "train/distributed.h"
 #include "util/chart.h"
 #include "util/error.h"
@@ -184,8 +185,20 @@ void train_and_score(const CompareMapsConfig& c, const std::string& map, const s
   t.force = !t.resume;
   std::printf("compare-maps: %s seed %d (%s)%s\n", map.c_str(), seed, cfg.c_str(), t.resume ? ", resumed" : "");
   std::fflush(stdout);
-  const TrainResult tr = train(t);
   Distributed& dist = Distributed::instance({c.train.dist_backend, c.train.dist_timeout}, c.train.device);
+  TrainResult tr;
+  try {
+    tr = train(t);
+  } catch (const TrainingDiverged& d) {
+    // Recorded, never scored: the map's verdicts say "diverged" and the others go on.
+    if (dist.rank() == 0) {
+      const nlohmann::json record = diverged_to_json(d);
+      write_json_atomic(result, {{"map", map}, {"config", cfg}, {"seed_index", seed}, {"seed", t.seed}, {"diverged", record}});
+      std::printf("compare-maps: %s seed %d %s: %s\n", map.c_str(), seed, diverged_text(record).c_str(), d.what());
+    }
+    dist.barrier("compare-maps run");
+    return;
+  }
   if (dist.rank() == 0) {
     PoseMetrics m;
     const std::vector<double> scores = image_scores(join_path(dir, "best.pt"), report, ds.camera, t, &m);
@@ -215,6 +228,12 @@ std::string fmt(const char* f, double v) {
 std::string interval_text(const nlohmann::json& ci) {
   return "[" + fmt("%.4f", ci.at(0).get<double>()) + ", " + fmt("%.4f", ci.at(1).get<double>()) + "]";
 }
+// A map's mean ESA in the tables: the number, "diverged" or "(incomplete)".
+std::string esa_text(const nlohmann::json& m) {
+  if (m.contains("diverged")) return "diverged";
+  return m.contains("esa_mean") ? fmt("%.4f", m.at("esa_mean").get<double>()) : std::string("(incomplete)");
+}
+
 std::string signed_interval_text(const nlohmann::json& ci) {
   return "[" + fmt("%+.4f", ci.at(0).get<double>()) + ", " + fmt("%+.4f", ci.at(1).get<double>()) + "]";
 }
@@ -258,6 +277,7 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
   nlohmann::json maps = nlohmann::json::array(), pairs = nlohmann::json::array();
   std::vector<SeedImageScores> scores(c.maps.size());
   std::vector<bool> complete(c.maps.size(), true);
+  std::vector<std::string> diverged(c.maps.size());  // the first diverged seed, in words
   BootstrapOptions bo;
   bo.resamples = c.bootstrap_resamples;
   for (size_t m = 0; m < c.maps.size(); ++m) {
@@ -277,6 +297,12 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
         continue;
       }
       const nlohmann::json r = read_json_file(path);
+      if (r.contains("diverged")) {
+        seeds.push_back({{"seed", r.at("seed")}, {"diverged", r.at("diverged")}});
+        if (diverged[m].empty())
+          diverged[m] = name + " seed " + std::to_string(k) + " " + diverged_text(r.at("diverged"));
+        continue;
+      }
       const auto f = r.at("filenames").get<std::vector<std::string>>();
       SQ_CHECK(filenames.empty() || f == filenames, "'" << path << "' scored other images than the map's other seeds");
       filenames = f;
@@ -292,7 +318,9 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
                         {"seeds", seeds},
                         {"weight_kbits", weight_kbits(configs[m], table)},
                         {"fpga", {{"lut", used.at(0)}, {"bram18", used.at(1)}}}};
-    if (complete[m]) {
+    if (!diverged[m].empty()) {
+      j["diverged"] = diverged[m];
+    } else if (complete[m]) {
       const Interval i = bootstrap_mean(scores[m], 0.95, bo);
       j["esa_mean"] = i.mean;
       j["esa_ci95"] = {i.low, i.high};
@@ -302,6 +330,13 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
   for (size_t x = 0; x < c.maps.size(); ++x)
     for (size_t y = x + 1; y < c.maps.size(); ++y) {
       if (!complete[x] || !complete[y]) continue;
+      if (!diverged[x].empty() || !diverged[y].empty()) {
+        pairs.push_back({{"a", c.maps[x].first},
+                         {"b", c.maps[y].first},
+                         {"verdict", "diverged"},
+                         {"reason", diverged[!diverged[x].empty() ? x : y]}});
+        continue;
+      }
       SQ_CHECK(scores[x][0].size() == scores[y][0].size(),
                "compare-maps: '" << c.maps[x].first << "' and '" << c.maps[y].first << "' were scored on different images");
       const PairComparison p = compare_paired(scores[x], scores[y], c.margin, bo);
@@ -340,10 +375,11 @@ std::string comparison_report_markdown(const nlohmann::json& j) {
   out << "| map | config | seeds | ESA | 95% CI | per seed | weight kbits | LUT | BRAM18 |\n|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& m : j.at("maps")) {
     std::string per_seed;
-    for (const auto& s : m.at("seeds")) per_seed += (per_seed.empty() ? "" : ", ") + fmt("%.4f", s.at("report_esa").get<double>());
+    for (const auto& s : m.at("seeds"))
+      per_seed += (per_seed.empty() ? "" : ", ") +
+                  (s.contains("diverged") ? std::string("diverged") : fmt("%.4f", s.at("report_esa").get<double>()));
     out << "| " << m.at("name").get<std::string>() << " | `" << m.at("config").get<std::string>() << "` | "
-        << m.at("seeds_done").get<int>() << " | "
-        << (m.contains("esa_mean") ? fmt("%.4f", m.at("esa_mean").get<double>()) : std::string("(incomplete)")) << " | "
+        << m.at("seeds_done").get<int>() << " | " << esa_text(m) << " | "
         << (m.contains("esa_ci95") ? interval_text(m.at("esa_ci95")) : std::string("")) << " | " << per_seed << " | "
         << fmt("%.1f", m.at("weight_kbits").get<double>()) << " | " << fmt("%.0f", m.at("fpga").at("lut").get<double>())
         << " | " << fmt("%.0f", m.at("fpga").at("bram18").get<double>()) << " |\n";
@@ -354,12 +390,23 @@ std::string comparison_report_markdown(const nlohmann::json& j) {
   } else {
     out << "| a | b | a - b | 95% CI | 90% CI | verdict (margin " << fmt("%.3f", j.at("margin").get<double>())
         << ") |\n|---|---|---|---|---|---|\n";
-    for (const auto& p : j.at("pairs"))
-      out << "| " << p.at("a").get<std::string>() << " | " << p.at("b").get<std::string>() << " | "
-          << fmt("%+.4f", p.at("difference").get<double>()) << " | " << signed_interval_text(p.at("ci95")) << " | "
-          << signed_interval_text(p.at("ci90")) << " | **" << p.at("verdict").get<std::string>() << "**: "
-          << p.at("reason").get<std::string>() << " |\n";
+    for (const auto& p : j.at("pairs")) {
+      out << "| " << p.at("a").get<std::string>() << " | " << p.at("b").get<std::string>() << " | ";
+      if (p.contains("difference"))
+        out << fmt("%+.4f", p.at("difference").get<double>()) << " | " << signed_interval_text(p.at("ci95")) << " | "
+            << signed_interval_text(p.at("ci90"));
+      else
+        out << " | | ";
+      out << " | **" << p.at("verdict").get<std::string>() << "**: " << p.at("reason").get<std::string>() << " |\n";
+    }
   }
+  std::string diverged;
+  for (const auto& m : j.at("maps"))
+    if (m.contains("diverged")) diverged += "- " + m.at("diverged").get<std::string>() + "\n";
+  if (!diverged.empty())
+    out << "\n## Diverged runs\n\nA run that diverged after its retries is recorded, not scored; every verdict of "
+           "its map is **diverged** (RUN/retries.json holds each retry):\n\n"
+        << diverged;
   return out.str();
 }
 
@@ -504,8 +551,10 @@ std::string pareto_table_markdown(const std::vector<nlohmann::json>& comparisons
     std::map<std::string, std::string> verdict;
     for (const auto& p : c.at("pairs")) {
       if (p.at("a") == "allocated")
-        verdict[p.at("b")] = p.at("verdict").get<std::string>() + " (" + fmt("%+.4f", p.at("difference").get<double>()) + " " +
-                             signed_interval_text(p.at("ci95")) + ")";
+        verdict[p.at("b")] = p.at("verdict").get<std::string>() +
+                             (p.contains("difference") ? " (" + fmt("%+.4f", p.at("difference").get<double>()) + " " +
+                                                             signed_interval_text(p.at("ci95")) + ")"
+                                                       : " (" + p.at("reason").get<std::string>() + ")");
       else if (p.at("b") == "allocated")  // b - a the other way round: the allocation's view
         verdict[p.at("a")] = "(" + p.at("a").get<std::string>() + " against allocated: " +
                              p.at("verdict").get<std::string>() + ")";
@@ -513,8 +562,7 @@ std::string pareto_table_markdown(const std::vector<nlohmann::json>& comparisons
     for (const auto& m : c.at("maps")) {
       const std::string name = m.at("name");
       out << "| " << names.at(k) << " | " << name << " | " << fmt("%.1f", m.at("weight_kbits").get<double>()) << " | "
-          << fmt("%.0f", m.at("fpga").at("lut").get<double>()) << " | "
-          << (m.contains("esa_mean") ? fmt("%.4f", m.at("esa_mean").get<double>()) : std::string("(incomplete)")) << " | "
+          << fmt("%.0f", m.at("fpga").at("lut").get<double>()) << " | " << esa_text(m) << " | "
           << (m.contains("esa_ci95") ? interval_text(m.at("esa_ci95")) : std::string("")) << " | "
           << (verdict.count(name) ? verdict[name] : std::string(name == "allocated" ? "-" : "")) << " |\n";
     }

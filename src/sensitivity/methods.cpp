@@ -166,7 +166,7 @@ SweepRow PtqProbe::measure(SweepRow row, const BitWidthConfig& bits) {
       const int ref_bits = model_bits(*m.reference).layer(l.index).act_bits, new_bits = bits.layer(l.index).act_bits;
       if (ref_bits == new_bits) continue;
       auto& q = idx.get<ActQuantizerImpl>(act_quant_name(l));
-      q.scale_tensor().mul_(((1 << ref_bits) - 1.0) / ((1 << new_bits) - 1.0));
+      q.set_scale(q.scale_value() * ((1 << ref_bits) - 1.0) / ((1 << new_bits) - 1.0));
     }
   }
   DataLoader subset(m.split.train, m.ds.camera,

@@ -281,13 +281,20 @@ void per_bit_tables(std::ostringstream& os, const std::vector<SweepRow>& rows) {
 
 }  // namespace
 
-void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows, int top_k) {
+void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows, int top_k,
+                        const std::vector<DivergedRun>& diverged) {
   const auto rankings = rank_methods(rows);
   std::ostringstream os;
   os << "# Layer sensitivity\n\n";
   method_tables(os, rankings);
   reliability_tables(os, rankings, top_k);
   per_bit_tables(os, rows);
+  if (!diverged.empty()) {
+    os << "## Diverged runs\n\nThese runs diverged after their retries (`diverged.jsonl`); they have no row, so "
+          "their layers are missing from the rankings above:\n\n";
+    for (const auto& d : diverged) os << "- " << d.text() << "\n";
+    os << "\n";
+  }
   write_file_atomic(path, os.str());
 }
 

@@ -20,6 +20,8 @@ constexpr int kPlotWidth = 960, kPlotHeight = 600;
 
 // Writes the three PNGs and returns their paths.
 std::vector<std::string> plot_sweep(const std::string& dir, const std::vector<SweepRow>& rows);
-void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows, int top_k = kDefaultTopK);
+// `diverged`: the sweep's diverged runs (read_diverged_runs), named in their own section.
+void write_sweep_report(const std::string& path, const std::vector<SweepRow>& rows, int top_k = kDefaultTopK,
+                        const std::vector<DivergedRun>& diverged = {});
 
 }  // namespace sq

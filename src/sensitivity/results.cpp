@@ -14,6 +14,7 @@
 #include <set>
 #include <sstream>
 
+#include "train/divergence.h"
 #include "util/error.h"
 #include "util/json_number.h"
 #include "util/fs.h"
@@ -245,12 +246,14 @@ std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file) {
   return rows;
 }
 
-void append_sweep_result(const std::string& dir, const SweepRow& row) {
-  const std::string path = results_path(dir);
+namespace {
+
+// One JSON line appended under an exclusive lock (shards share the file), synced.
+void append_json_line(const std::string& path, const nlohmann::json& j) {
   const int fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0644);
   SQ_CHECK(fd >= 0, "cannot open '" << path << "' for appending");
   SQ_CHECK(::flock(fd, LOCK_EX) == 0, "cannot lock '" << path << "'");
-  std::string line = sweep_row_to_json(row).dump() + "\n";
+  std::string line = j.dump() + "\n";
   // A writer killed mid-line left no newline: start on a fresh line.
   struct stat st {};
   if (::fstat(fd, &st) == 0 && st.st_size > 0) {
@@ -267,6 +270,49 @@ void append_sweep_result(const std::string& dir, const SweepRow& row) {
   ::flock(fd, LOCK_UN);
   ::close(fd);
   SQ_CHECK(ok, "cannot append to '" << path << "'");
+}
+
+std::string diverged_path(const std::string& dir) { return join_path(dir, "diverged.jsonl"); }
+
+}  // namespace
+
+void append_sweep_result(const std::string& dir, const SweepRow& row) {
+  append_json_line(results_path(dir), sweep_row_to_json(row));
+}
+
+std::string DivergedRun::text() const {
+  const std::string what = row.is_baseline() ? "baseline " + row.base + " (repeat " + std::to_string(row.repeat) + ")"
+                                             : "layer " + std::to_string(row.layer) + " (" + row.name + ") " + row.probe;
+  return what + " " +
+         diverged_text({{"epoch", epoch}, {"tensor", tensor}, {"retries", retries}}) + ": " + message;
+}
+
+void append_diverged_run(const std::string& dir, const DivergedRun& run) {
+  append_json_line(diverged_path(dir),
+                   {{"row", sweep_row_to_json(run.row)},
+                    {"diverged", {{"epoch", run.epoch}, {"tensor", run.tensor}, {"retries", run.retries}, {"message", run.message}}}});
+}
+
+std::vector<DivergedRun> read_diverged_runs(const std::string& dir) {
+  std::vector<DivergedRun> runs;
+  const std::string path = diverged_path(dir);
+  std::ifstream in(path);
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+    if (line.empty() || j.is_discarded()) continue;  // a writer killed mid-line
+    const std::string where = path + ":" + std::to_string(n);
+    SQ_CHECK(j.contains("row") && j.contains("diverged"), where << ": not a diverged run (no 'row' or 'diverged')");
+    DivergedRun r;
+    r.row = sweep_row_from_json(j.at("row"), where);
+    const nlohmann::json& d = j.at("diverged");
+    r.epoch = d.value("epoch", 0);
+    r.retries = d.value("retries", 0);
+    r.tensor = d.value("tensor", std::string());
+    r.message = d.value("message", std::string());
+    runs.push_back(r);
+  }
+  return runs;
 }
 
 void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows) {

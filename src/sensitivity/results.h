@@ -73,6 +73,19 @@ std::string results_path(const std::string& dir_or_file);
 std::vector<SweepRow> read_sweep_results(const std::string& dir_or_file);
 void append_sweep_result(const std::string& dir, const SweepRow& row);
 
+// DIR/diverged.jsonl: the runs that diverged after their retries (train/divergence.h),
+// one per line {"row": the row's identity, "diverged": {"epoch", "tensor", "retries",
+// "message"}}. Not rows of results.jsonl: nothing was measured. A rerun of the sweep
+// skips them like finished runs.
+struct DivergedRun {
+  SweepRow row;
+  int epoch = 0, retries = 0;
+  std::string tensor, message;
+  std::string text() const;  // "layer 3 (features.3.conv.0.0) weight:1 diverged at epoch 1 (...) after 2 retries"
+};
+void append_diverged_run(const std::string& dir, const DivergedRun& run);
+std::vector<DivergedRun> read_diverged_runs(const std::string& dir);
+
 // results.csv: layer,name,role,params,macs,probe,base,method,repeat,esa_score,e_q_deg,
 // e_t_m,val_loss,predicted_delta,delta_std,epochs,seconds (predicted_delta: "1=...;2=...").
 void write_sweep_csv(const std::string& path, const std::vector<SweepRow>& rows);

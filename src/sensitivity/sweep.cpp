@@ -12,6 +12,7 @@
 #include "quant/bitwidth_config.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
+#include "train/divergence.h"
 #include "util/cpu_share.h"
 #include "util/cpus.h"
 #include "util/error.h"
@@ -251,6 +252,7 @@ SweepSummary run_sweep(const SweepConfig& c) {
   SweepSummary s;
   std::set<std::string> done;
   for (const auto& r : read_sweep_results(c.out)) done.insert(r.key());
+  for (const auto& d : read_diverged_runs(c.out)) done.insert(d.row.key());  // recorded: not run again
   int todo = 0;
   for (const auto& p : plan) todo += done.count(p.row.key()) ? 0 : 1;
   std::fprintf(stderr, "sensitivity (%s): shard %d/%d, %zu runs, %d to do, %zu already in %s\n", method_name(c),
@@ -291,7 +293,18 @@ SweepSummary run_sweep(const SweepConfig& c) {
                    p.row.is_baseline() ? c.base.c_str() : p.row.probe.c_str());
       const auto r0 = std::chrono::steady_clock::now();
       const int sharers = take_share();  // again before each run: a neighbour may have finished
-      SweepRow r = ptq ? ptq->measure(p.row, p.bits) : run_one(c, model, p, sharers);
+      SweepRow r;
+      try {
+        r = ptq ? ptq->measure(p.row, p.bits) : run_one(c, model, p, sharers);
+      } catch (const TrainingDiverged& d) {
+        // Recorded and named (diverged.jsonl, report.md); the sweep goes on.
+        const DivergedRun run{p.row, d.epoch(), d.retries(), d.tensor(), d.what()};
+        if (writer) append_diverged_run(c.out, run);
+        ++s.ran;
+        ++s.diverged;
+        std::fprintf(stderr, "sensitivity (%s): run %d of %d: %s\n", method_name(c), s.ran, todo, run.text().c_str());
+        continue;
+      }
       r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
       record(r);
       const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -57,6 +57,7 @@ void parse_shard(const std::string& text, int* index, int* count);
 
 struct SweepSummary {
   int ran = 0, skipped = 0;
+  int diverged = 0;  // of `ran`: recorded in DIR/diverged.jsonl, not in the rows
   std::vector<SweepRow> rows;  // all rows of DIR after the sweep
 };
 

@@ -336,21 +336,29 @@ void comparison(std::ostringstream& out, const std::string& dir, const nlohmann:
     if (!file_exists(path)) continue;
     const nlohmann::json j = read_json_file(path);
     double kbits = 0, esa = 0;
+    std::string diverged;
     nlohmann::json ci = nlohmann::json::array({0, 0});
     for (const auto& m : j.at("maps"))
       if (m.at("name") == "allocated") {
         kbits = m.at("weight_kbits");
         esa = m.value("esa_mean", 0.0);
+        diverged = m.value("diverged", std::string());
         if (m.contains("esa_ci95")) ci = m["esa_ci95"];
       }
     out << "- **" << fmt("%.3g", b.get<double>()) << " of the paper map's weight memory** (" << fmt("%.1f", kbits)
-        << " kbits; report split " << j.at("report_split").value("split", std::string("?")) << "): the allocation's ESA "
-        << fmt("%.4f", esa) << " [" << fmt("%.4f", ci.at(0).get<double>()) << ", " << fmt("%.4f", ci.at(1).get<double>())
-        << "]";
+        << " kbits; report split " << j.at("report_split").value("split", std::string("?")) << "): the allocation's ESA ";
+    if (diverged.empty())
+      out << fmt("%.4f", esa) << " [" << fmt("%.4f", ci.at(0).get<double>()) << ", " << fmt("%.4f", ci.at(1).get<double>())
+          << "]";
+    else
+      out << "**diverged** (" << diverged << ")";
     for (const auto& pr : j.at("pairs"))
       if (pr.at("a") == "allocated")
         out << "; against " << pr.at("b").get<std::string>() << " **" << pr.at("verdict").get<std::string>() << "** ("
             << pr.at("reason").get<std::string>() << ")";
+    for (const auto& m : j.at("maps"))
+      if (m.contains("diverged") && m.at("name") != "allocated")
+        out << "; " << m.at("diverged").get<std::string>() << " (its verdicts: diverged)";
     out << ". Details: `compare/" << tag << "/report.md`.\n";
   }
   out << "\n![ESA against weight memory](compare/pareto_kbits.png)\n\n"

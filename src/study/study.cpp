@@ -168,6 +168,8 @@ TrainConfig train_config(const StudyConfig& c, const StudyPaths& p, const std::s
   t.threads = c.threads;
   t.workers = c.workers;
   t.device = c.device;
+  t.retries = c.retries;
+  t.retry_lr_factor = c.retry_lr_factor;
   if (run == "float") {
     t.epochs = c.float_epochs;
     t.lr = c.float_lr;
@@ -222,7 +224,7 @@ void sensitivity_stage(const StudyConfig& c, const StudyPaths& p) {
   ran += r.ran;
   write_sweep_csv(join_path(s.out, "results.csv"), r.rows);
   plot_sweep(s.out, r.rows);
-  write_sweep_report(join_path(s.out, "report.md"), r.rows);
+  write_sweep_report(join_path(s.out, "report.md"), r.rows, kDefaultTopK, read_diverged_runs(s.out));
   std::printf("study sensitivity: %d runs now, %zu rows\n", ran, r.rows.size());
 }
 
@@ -587,6 +589,8 @@ StudyResult run_study(const StudyConfig& requested) {
     c.threads = requested.threads;
     c.workers = requested.workers;
     c.device = requested.device;
+    c.retries = requested.retries;
+    c.retry_lr_factor = requested.retry_lr_factor;
     c.resume = true;
     check_study_config(c);
   } else {

@@ -74,6 +74,10 @@ struct StudyConfig {
   int threads = 0, workers = -1;  // 0 / -1: from the process's CPUs (util/cpus.h)
   std::string device = "cpu";
   bool resume = false, force = false;
+  // Every training run's restarts after a divergence (train/divergence.h); a sweep or
+  // comparison run that still diverges is recorded as diverged. Not saved in study.json.
+  int retries = 2;
+  double retry_lr_factor = 0.3;
 
   // "quick": 96x96, 8 + 3 epochs, a qat sweep of 13 layers (every role) of 1 epoch,
   // the comparison at budgets 1.0 and 0.7 with 3 seeds of 2-epoch QAT and 3 random

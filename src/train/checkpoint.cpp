@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include <map>
+#include <tuple>
 
 #include "models/state_dict.h"
 #include "models/torch_save.h"
@@ -11,6 +12,7 @@
 #include "util/checksum.h"
 #include "util/error.h"
 #include "util/fs.h"
+#include "util/strings.h"
 
 namespace sq {
 
@@ -21,7 +23,10 @@ namespace {
 // reader of models/torch_save. Format 1 (a libtorch OutputArchive, TorchScript inside)
 // is still read by the same reader, which takes its `__torch__.Module` objects as dicts
 // and never runs libtorch's TorchScript loader.
-constexpr const char* kFormat = "spacequant.checkpoint/2";
+// Format 3 holds a learned activation scale as its log ("X.log_scale", float64); formats
+// 1 and 2 held the raw float32 scale ("X.scale"), converted once on load.
+constexpr const char* kFormat = "spacequant.checkpoint/3";
+constexpr const char* kFormatV2 = "spacequant.checkpoint/2";
 constexpr const char* kFormatV1 = "spacequant.checkpoint/1";
 
 nlohmann::json meta_to_json(const CheckpointMeta& m, uint64_t weights, const std::string& train) {
@@ -103,9 +108,9 @@ CheckpointFile read_file(const std::string& path) {
   }
   SQ_CHECK(j.is_object(), "checkpoint '" << path << "': the meta record is not a JSON object");
   const std::string format = j.value("format", "");
-  SQ_CHECK(format == kFormat || format == kFormatV1,
+  SQ_CHECK(format == kFormat || format == kFormatV2 || format == kFormatV1,
            "checkpoint '" << path << "': format '" << format.substr(0, 80) << "', expected '" << kFormat << "' (or '"
-                          << kFormatV1 << "')");
+                          << kFormatV2 << "', '" << kFormatV1 << "')");
   f.v1 = format == kFormatV1;
   try {
     CheckpointMeta& m = f.meta;
@@ -231,7 +236,10 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
                             BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));
   const TorchDict* weights = f.root.dict_at("model");
   SQ_CHECK(weights, "checkpoint '" << path << "' has no model weights");
-  const LoadReport report = load_state_dict(*out.model, weights->flat_tensors(), true, "checkpoint '" + path + "'");
+  StateDict state = weights->flat_tensors();
+  const StateDict raw_scales = convert_raw_act_scales(*out.model, state);
+  for (const auto& [key, t] : raw_scales) out.converted.push_back(key);
+  const LoadReport report = load_state_dict(*out.model, state, true, "checkpoint '" + path + "'");
   SQ_CHECK(report.missing.empty() && report.unexpected.empty(),
            "checkpoint '" << path << "': weights do not match its model config ("
                           << (report.missing.empty() ? "" : "missing '" + report.missing[0] + "'")
@@ -239,7 +247,7 @@ LoadedCheckpoint load_checkpoint(const std::string& path) {
                           << (report.unexpected.empty() ? "" : "unexpected '" + report.unexpected[0] + "'") << ")");
   // Checkpoints written before the checksum have none; every later one must match it.
   if (!out.meta.weights_checksum.empty()) {
-    const std::string actual = hex64(state_fingerprint(out.model, StateSet::Everything));
+    const std::string actual = hex64(state_fingerprint(out.model, StateSet::Everything, &raw_scales));
     SQ_CHECK(actual == out.meta.weights_checksum,
              "checkpoint '" << path << "': its weights do not match the checksum recorded when it was written ("
                             << actual << ", recorded " << out.meta.weights_checksum
@@ -266,7 +274,12 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
                "checkpoint '" << path << "': momentum buffer " << it->first << " has shape " << it->second.sizes()
                               << ", its parameter " << p.sizes());
       auto s = std::make_unique<torch::optim::SGDParamState>();
-      s->momentum_buffer(it->second.to(p.options()).clone());
+      torch::Tensor buffer = it->second.to(p.options()).clone();
+      // A raw scale's momentum (format 2, float32) onto its log-domain parameter (float64):
+      // u's gradient is s's divided by s (quant/act_quantizer.h), so m_u = m_s / s.
+      if (p.dim() == 0 && p.scalar_type() == torch::kFloat64 && it->second.scalar_type() == torch::kFloat32)
+        buffer.div_(torch::exp(p.detach()));
+      s->momentum_buffer(buffer);
       state[state_key(p)] = std::move(s);
       ++used;
     }
@@ -279,13 +292,19 @@ void load_optimizer_state(const std::string& path, torch::optim::Optimizer& opti
   }
 }
 
-uint64_t state_fingerprint(MobileURSONet& model, StateSet which) {
+uint64_t state_fingerprint(MobileURSONet& model, StateSet which, const StateDict* raw_scales) {
   Fnv1a h;
   auto add = [&](const torch::OrderedDict<std::string, torch::Tensor>& tensors) {
     for (const auto& p : tensors) {
       if (which == StateSet::QuantizerScales && !is_quantizer_state(p.key())) continue;
-      const auto t = p.value().detach().to(torch::kCPU).contiguous();
-      h.add(p.key());
+      std::string key = p.key();
+      torch::Tensor t = p.value();
+      if (raw_scales && ends_with(key, ".log_scale")) {  // as it was written, before the conversion
+        auto raw = raw_scales->find(key.substr(0, key.size() - 9) + "scale");
+        if (raw != raw_scales->end()) std::tie(key, t) = *raw;
+      }
+      t = t.detach().to(torch::kCPU).contiguous();
+      h.add(key);
       h.add(t.data_ptr(), t.numel() * t.element_size());
     }
   };

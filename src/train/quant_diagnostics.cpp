@@ -13,6 +13,7 @@
 #include "quant/code_trace.h"
 #include "quant/module_index.h"
 #include "quant/quant_backbone.h"
+#include "train/divergence.h"
 #include "util/error.h"
 
 namespace sq {
@@ -147,23 +148,35 @@ QuantReport inspect_quantization(MobileURSONet& model, DataLoader& loader, int m
   return rep;
 }
 
-void check_trainable_state(MobileURSONet& model, const std::string& when, const std::string& keeps) {
+std::string kept_state(const std::string& checkpoint) {
+  return checkpoint.empty() ? "no checkpoint was written yet" : "'" + checkpoint + "' keeps the state before it";
+}
+
+void check_trainable_state(MobileURSONet& model, int epoch, const std::string& keeps) {
   torch::NoGradGuard g;
   constexpr double kScaleFloor = 1e-12;  // the quantizers' clamp
+  const std::string when = "after epoch " + std::to_string(epoch);
+  const auto diverged = [&](const std::string& tensor, const std::string& what) {
+    throw TrainingDiverged(when + ": " + what + "; " + kept_state(keeps) + " (lower --lr)", epoch, tensor);
+  };
   for (const auto& p : model->named_parameters(true)) {
     const auto& t = p.value();
-    SQ_CHECK(torch::isfinite(t).all().item<bool>(),
-             when << ": parameter '" << p.key() << "' holds NaN or Inf; '" << keeps
-                  << "' keeps the state before it (lower --lr, or check the data)");
+    if (!torch::isfinite(t).all().item<bool>())
+      diverged(p.key(), "parameter '" + p.key() + "' holds NaN or Inf");
     if (!is_quantizer_state(p.key())) continue;
     const double lowest = t.min().item<double>();
-    if (t.dim() == 0)
-      SQ_CHECK(lowest > kScaleFloor, when << ": activation quantizer scale '" << p.key() << "' = " << lowest
-                                          << " reached its floor " << kScaleFloor << " (every code would be 0); '"
-                                          << keeps << "' keeps the state before it (lower --lr)");
-    else
-      SQ_CHECK(lowest >= 0, when << ": weight quantizer scale '" << p.key() << "' has a negative channel (" << lowest
-                                 << "); '" << keeps << "' keeps the state before it (lower --lr)");
+    std::ostringstream what;
+    if (t.dim() == 0) {
+      // A log-domain scale (quant/act_quantizer.h) stays above 0 but can still collapse.
+      const double scale = t.scalar_type() == torch::kFloat64 ? torch::exp(t).to(torch::kFloat32).item<double>() : lowest;
+      if (scale > kScaleFloor && std::isfinite(scale)) continue;
+      what << "activation quantizer scale '" << p.key() << "' = " << scale << " reached "
+           << (scale > kScaleFloor ? "infinity (every code would be 0)" : "its floor 1e-12 (every nonzero value would be clipped to the range's ends)");
+    } else {
+      if (lowest >= 0) continue;
+      what << "weight quantizer scale '" << p.key() << "' has a negative channel (" << lowest << ")";
+    }
+    diverged(p.key(), what.str());
   }
 }
 

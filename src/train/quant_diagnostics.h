@@ -49,11 +49,15 @@ struct QuantReport {
 };
 nlohmann::json quant_report_to_json(const QuantReport& r);
 
-// Never a silently broken checkpoint: errors (naming `when`, the tensor and `keeps`,
-// the checkpoint that stays as it was) when a parameter holds NaN or Inf, or a learned
-// activation scale reached its floor (the quantizer then emits code 0 only) or a learned
-// weight scale went negative. The trainer calls it before it writes a checkpoint.
-void check_trainable_state(MobileURSONet& model, const std::string& when, const std::string& keeps);
+// Never a silently broken checkpoint: throws TrainingDiverged (train/divergence.h,
+// naming the epoch, the tensor and `keeps`, the checkpoint that stays as it was) when a
+// parameter holds NaN or Inf, or a learned activation scale reached its floor (the
+// quantizer then emits code 0 only) or infinity, or a learned weight scale went
+// negative. The trainer calls it after every epoch, before it writes a checkpoint.
+// `keeps` "" (no checkpoint yet) says so.
+void check_trainable_state(MobileURSONet& model, int epoch, const std::string& keeps);
+// "'CKPT' keeps the state before it", or "no checkpoint was written yet" for "".
+std::string kept_state(const std::string& checkpoint);
 
 // Over the loader's first `max_batches` batches (0 = all), eval mode.
 QuantReport inspect_quantization(MobileURSONet& model, DataLoader& loader, int max_batches, const torch::Device& device);

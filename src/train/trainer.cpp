@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -15,6 +16,7 @@
 #include "quant/quant_backbone.h"
 #include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
+#include "train/divergence.h"
 #include "train/distributed.h"
 #include "train/loss.h"
 #include "train/quant_diagnostics.h"
@@ -384,7 +386,27 @@ std::vector<torch::Tensor> model_state(MobileURSONet& model) {
 
 }  // namespace
 
-TrainResult train(const TrainConfig& requested) {
+namespace {
+
+// Fault injection for the tests of divergence handling (docs/training.md): with
+// SPACEQUANT_FAULT_LR="SUBSTRING=FACTOR" every start or resume of a run whose directory
+// contains SUBSTRING trains at FACTOR times its learning rate (config.json keeps its own).
+double fault_lr_factor(const std::string& out) {
+  const char* v = std::getenv("SPACEQUANT_FAULT_LR");
+  if (!v || !*v) return 1.0;
+  const std::string text = v;
+  const size_t eq = text.rfind('=');
+  double factor = 0;
+  try {
+    factor = eq == std::string::npos ? 0 : std::stod(text.substr(eq + 1));
+  } catch (const std::exception&) {
+  }
+  SQ_CHECK(eq != std::string::npos && eq > 0 && factor > 0,
+           "SPACEQUANT_FAULT_LR='" << text << "' is not SUBSTRING=FACTOR (a run directory's part, a factor above 0)");
+  return out.find(text.substr(0, eq)) != std::string::npos ? factor : 1.0;
+}
+
+TrainResult train_once(const TrainConfig& requested) {
   Distributed& dist = Distributed::instance({requested.dist_backend, requested.dist_timeout}, requested.device);
   const bool writer = dist.rank() == 0;  // rank 0 alone writes the run directory
   // The ranks on one node (torchrun --nproc_per_node, srun tasks) share its CPUs, with
@@ -446,6 +468,7 @@ TrainResult train(const TrainConfig& requested) {
       write_json_atomic(split_path, split_to_json(split));
     }
   }
+  c.lr *= fault_lr_factor(c.out);  // after config.json: it records the run's own learning rate
   SQ_CHECK(!split.train.empty() && !split.val.empty(),
            "dataset '" << c.data << "': the split has " << split.train.size() << " training and "
                        << split.val.size() << " validation images; both must be non-empty");
@@ -547,9 +570,13 @@ TrainResult train(const TrainConfig& requested) {
       PoseLoss loss =
           pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices(), global_sum);
       const double v = loss.total.item<double>();
-      SQ_CHECK(std::isfinite(v), "training loss is " << v << " at epoch " << epoch + 1 << ", step " << steps + 1
-                                                     << " (batch starting with '" << b.filenames.front()
-                                                     << "'); lower --lr or check the data");
+      if (!std::isfinite(v)) {
+        std::ostringstream what;
+        what << "training loss is " << v << " at epoch " << epoch + 1 << ", step " << steps + 1
+             << " (batch starting with '" << b.filenames.front() << "'); "
+             << kept_state(file_exists(last_path) ? last_path : "") << " (lower --lr or check the data)";
+        throw TrainingDiverged(what.str(), epoch + 1, "loss");
+      }
       optimizer.zero_grad();
       loss.total.backward();
       if (reducer) reducer->finish();
@@ -581,7 +608,7 @@ TrainResult train(const TrainConfig& requested) {
     }
     result.history.push_back(rec);
     if (dist.active()) check_ranks_agree(model, dist, "epoch " + std::to_string(rec.epoch));
-    check_trainable_state(model, "after epoch " + std::to_string(rec.epoch), last_path);
+    check_trainable_state(model, rec.epoch, file_exists(last_path) ? last_path : "");
     const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
     if (is_best) {
       result.best_epoch = rec.epoch;
@@ -615,6 +642,62 @@ TrainResult train(const TrainConfig& requested) {
   }
   dist.barrier("end of training");  // rank 0's last checkpoint is on disk when any rank returns
   return result;
+}
+
+// RUN/retries.json: one record per restart after a divergence.
+nlohmann::json read_retries(const std::string& path) {
+  return file_exists(path) ? read_json_file(path) : nlohmann::json::array();
+}
+
+}  // namespace
+
+TrainResult train(const TrainConfig& c) {
+  SQ_CHECK(c.retries >= 0 && c.retries <= 10, "--retries " << c.retries << " is outside 0..10");
+  SQ_CHECK(c.retry_lr_factor > 0 && c.retry_lr_factor < 1,
+           "--retry-lr-factor " << c.retry_lr_factor << " is outside (0, 1)");
+  Distributed& dist = Distributed::instance({c.dist_backend, c.dist_timeout}, c.device);
+  const std::string retries_path = join_path(c.out, "retries.json");
+  // A run started over (--force) starts with no retries; --resume keeps their count.
+  if (!c.resume && c.force && dist.rank() == 0 && file_exists(retries_path)) fs::remove(retries_path);
+  TrainConfig attempt = c;
+  for (;;) {
+    try {
+      return train_once(attempt);
+    } catch (const TrainingDiverged& d) {
+      nlohmann::json retries = read_retries(retries_path);
+      const int done = static_cast<int>(retries.size());
+      if (done >= c.retries)
+        throw TrainingDiverged(done == 0 ? std::string(d.what())
+                                         : std::string(d.what()) + " (after " + std::to_string(done) +
+                                               " restarts at lower learning rates: '" + retries_path + "')",
+                               d.epoch(), d.tensor(), done);
+      // From the last good state: last.pt (the run's own config, its lr lowered), or
+      // the start when no epoch finished.
+      const std::string config_path = join_path(c.out, "config.json"), last = join_path(c.out, "last.pt");
+      const bool from_last = file_exists(last) && file_exists(config_path);
+      TrainConfig lowered = from_last ? train_config_from_json(read_json_file(config_path), config_path) : attempt;
+      const double lr_before = lowered.lr;
+      lowered.lr *= c.retry_lr_factor;
+      const std::string restart =
+          from_last ? "last.pt (epoch " + std::to_string(read_checkpoint_meta(last).epoch) + ")" : "the start";
+      if (dist.rank() == 0) {
+        retries.push_back({{"epoch", d.epoch()},
+                           {"tensor", d.tensor()},
+                           {"message", d.what()},
+                           {"lr_before", lr_before},
+                           {"lr_after", lowered.lr},
+                           {"restart", restart}});
+        if (from_last) write_json_atomic(config_path, train_config_to_json(lowered));
+        write_json_atomic(retries_path, retries);
+        std::fprintf(stderr, "diverged: %s\nretry %d of %d: from %s at lr %g (was %g)\n", d.what(), done + 1,
+                     c.retries, restart.c_str(), lowered.lr, lr_before);
+      }
+      dist.barrier("divergence retry");
+      attempt.lr = lowered.lr;
+      attempt.resume = from_last;
+      attempt.force = !from_last;
+    }
+  }
 }
 
 }  // namespace sq

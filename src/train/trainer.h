@@ -56,6 +56,11 @@ struct TrainConfig {
   std::string dist_backend;  // "" = nccl on CUDA, gloo on the CPU
   int dist_timeout = 1800;   // seconds a collective may wait before it is an error
   int stop_after = 0;  // stop after this many epochs in total (0 = run to `epochs`); resume later
+  // A divergence (train/divergence.h): restarts from the last good checkpoint at
+  // lr * retry_lr_factor, at most `retries` times in the run's life (RUN/retries.json),
+  // then TrainingDiverged. How it runs, not saved in config.json.
+  int retries = 0;
+  double retry_lr_factor = 0.3;
 };
 
 // Fine-tuning defaults of a QAT run (the paper: 20 epochs, milestones at 7 and 15),
@@ -93,7 +98,8 @@ struct TrainResult {
 };
 
 // Runs (or resumes) training into c.out: config.json, split.json, metrics.csv,
-// last.pt, best.pt (by validation ESA score). In a data-parallel job every rank calls it;
+// last.pt, best.pt (by validation ESA score), retries.json after a retry. Throws
+// TrainingDiverged when the run diverged (after c.retries restarts). In a data-parallel job every rank calls it;
 // rank 0 alone writes, each rank trains on its shard of each global batch and validates
 // on its share of the validation set, and the metrics are summed over the ranks.
 TrainResult train(const TrainConfig& c);

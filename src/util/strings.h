@@ -16,6 +16,10 @@ inline std::vector<std::string> split_list(const std::string& text, char sep = '
   return out;
 }
 
+inline bool ends_with(const std::string& text, const std::string& suffix) {
+  return text.size() >= suffix.size() && text.compare(text.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
 // {"a", "b"} -> "a, b": the allowed values an error message lists.
 inline std::string join_list(const std::vector<std::string>& items, const std::string& sep = ", ") {
   std::string out;

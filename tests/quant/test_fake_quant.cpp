@@ -250,3 +250,31 @@ TEST(ActQuantizer, MseCalibrationKeepsTheBulkWhereThePercentileRoundsItToZero) {
 }
 
 }  // namespace
+
+// The learned scale lives in the log domain: its gradient is LSQ's divided by s, so a
+// small SGD step moves s as LSQ's raw step would (to second order), and a step that
+// would take a raw scale through zero (here -2 s) leaves s exp(-2) > 0. Every value of
+// x clips at the top, so dL/ds = qmax per value and LSQ's g = 1 / sqrt(256 * qmax).
+TEST(ActQuantizer, ALogDomainScaleTakesLsqStepsAndNeverCrossesZero) {
+  sq::ActQuantOptions o;
+  o.bits = 4;  // qmax 15
+  const double s = 0.1, g = 1.0 / std::sqrt(256.0 * 15), lsq_gradient = g * 4 * 256 * 15;
+  auto stepped = [&](double raw_step) {
+    sq::ActQuantizer q(o);
+    q->set_scale(s);
+    EXPECT_EQ(q->named_parameters().size(), 1u);
+    auto u = q->named_parameters()["log_scale"];
+    EXPECT_EQ(u.scalar_type(), torch::kFloat64);
+    torch::optim::SGD sgd(q->parameters(), torch::optim::SGDOptions(raw_step / lsq_gradient));
+    q->forward(torch::full({4, 256}, 10.0f)).sum().backward();
+    EXPECT_NEAR(u.grad().item<double>(), lsq_gradient / s, 1e-3);
+    sgd.step();
+    return q->scale_value();
+  };
+  const double small = stepped(0.01 * s);  // LSQ's raw step: s - 0.01 s
+  EXPECT_NEAR(small, s * std::exp(-0.01), 1e-7);
+  EXPECT_NEAR(small, s - 0.01 * s, 0.5 * 0.01 * 0.01 * s * 1.01);
+  const double big = stepped(2 * s);  // raw: s - 2 s = -s
+  EXPECT_GT(big, 0);
+  EXPECT_NEAR(big, s * std::exp(-2.0), 1e-7);
+}

@@ -178,3 +178,56 @@ TEST(CompareMaps, BadInputIsNamed) {
   r = run_cli(compare_args(out, "a=w4a4,b=w8a8", 1) + " --selection-split test");
   EXPECT_THAT(r.output, ::testing::HasSubstr("--selection-split 'test': allowed: val"));
 }
+
+// One map trained at an absurd learning rate (SPACEQUANT_FAULT_LR, its runs only)
+// diverges through both retries: the comparison finishes, the map is named as diverged
+// in comparison.json and report.md with "diverged" as every verdict of its pairs, and
+// the other pair's numbers and verdict are those of a comparison without that map.
+TEST(CompareMaps, ADivergingMapIsNamedAndTheOtherVerdictsStand) {
+  const std::string plain = fresh_dir("sq_compare_plain"), faulty = fresh_dir("sq_compare_faulty");
+  auto r = run_cli(compare_args(plain, "a=w4a4,c=w8a8", 1));
+  ASSERT_EQ(r.rc, 0) << r.output;
+  r = run_shell("SPACEQUANT_FAULT_LR=runs/broken/=1e6 " + std::string(SPACEQUANT_CLI_PATH) + " " +
+                compare_args(faulty, "a=w4a4,broken=w4a4,c=w8a8", 1));
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(r.output, ::testing::HasSubstr("retry 2 of 2"));
+  const auto before = sq::read_json_file(plain + "/comparison.json"), after = sq::read_json_file(faulty + "/comparison.json");
+  // Not a constant model: the healthy run's per-image scores differ.
+  std::set<double> distinct;
+  const auto healthy = sq::read_json_file(faulty + "/runs/a/seed1/result.json");
+  for (const auto& v : healthy["scores"]) distinct.insert(v.get<double>());
+  EXPECT_GE(distinct.size(), 4u);
+  nlohmann::json broken, ac_before, ac_after;
+  for (const auto& m : after["maps"])
+    if (m["name"] == "broken") broken = m;
+  ASSERT_TRUE(broken.contains("diverged")) << after.dump(1);
+  EXPECT_THAT(broken["diverged"].get<std::string>(), ::testing::HasSubstr("broken seed 1 diverged at epoch 1"));
+  EXPECT_THAT(broken["diverged"].get<std::string>(), ::testing::HasSubstr("after 2 retries"));
+  EXPECT_FALSE(broken.contains("esa_mean"));
+  int diverged_pairs = 0;
+  for (const auto& p : after["pairs"]) {
+    if (p["a"] == "broken" || p["b"] == "broken") {
+      EXPECT_EQ(p["verdict"], "diverged");
+      EXPECT_FALSE(p.contains("difference"));
+      ++diverged_pairs;
+    } else {
+      ac_after = p;
+    }
+  }
+  EXPECT_EQ(diverged_pairs, 2);
+  ASSERT_EQ(before["pairs"].size(), 1u);
+  ac_before = before["pairs"][0];
+  for (const char* key : {"a", "b", "difference", "ci95", "ci90", "verdict"}) EXPECT_EQ(ac_after[key], ac_before[key]) << key;
+  const std::string report = sq::read_text_file(faulty + "/report.md");
+  EXPECT_THAT(report, ::testing::HasSubstr("## Diverged runs"));
+  EXPECT_THAT(report, ::testing::HasSubstr("**diverged**: broken seed 1 diverged"));
+  // Each retry from the start (no epoch finished) at 0.3 times the learning rate before.
+  const auto retries = sq::read_json_file(faulty + "/runs/broken/seed1/retries.json");
+  ASSERT_EQ(retries.size(), 2u);
+  for (const auto& x : retries) {
+    EXPECT_EQ(x["restart"], "the start");
+    EXPECT_DOUBLE_EQ(x["lr_after"].get<double>(), 0.3 * x["lr_before"].get<double>());
+  }
+  EXPECT_DOUBLE_EQ(retries[1]["lr_before"].get<double>(), retries[0]["lr_after"].get<double>());
+  EXPECT_TRUE(sq::read_json_file(faulty + "/runs/broken/seed1/result.json").contains("diverged"));
+}

@@ -173,3 +173,30 @@ TEST(SweepResults, TheDocumentedExampleReads) {
   EXPECT_DOUBLE_EQ(rows[2].predicted_delta.at(1), 1.07);
   EXPECT_DOUBLE_EQ(rows[2].delta_std, 0.12);
 }
+
+// One layer's run diverges (SPACEQUANT_FAULT_LR on its run directory): the sweep
+// finishes, the layer is in diverged.jsonl (not a row), the report names it, and a rerun
+// does not train it again.
+TEST(Sweep, ADivergingLayerIsRecordedAndTheSweepGoesOn) {
+  const std::string out = fresh_dir("sq_sweep_diverged");
+  const std::string faulty = "SPACEQUANT_FAULT_LR=runs/layer3_=1e6 " + std::string(SPACEQUANT_CLI_PATH) + " ";
+  auto r = run_shell(faulty + tiny_sweep_args(out, "0,3") + " --retries 1");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(r.output, ::testing::HasSubstr("1 diverged (diverged.jsonl)"));
+  const auto rows = sq::read_sweep_results(out);
+  ASSERT_EQ(rows.size(), 2u);  // the baseline and layer 0
+  for (const auto& row : rows) EXPECT_NE(row.layer, 3);
+  const auto diverged = sq::read_diverged_runs(out);
+  ASSERT_EQ(diverged.size(), 1u);
+  EXPECT_EQ(diverged[0].row.layer, 3);
+  EXPECT_EQ(diverged[0].epoch, 1);
+  EXPECT_EQ(diverged[0].retries, 1);
+  EXPECT_THAT(diverged[0].message, ::testing::HasSubstr("no checkpoint was written yet"));
+  r = run_cli("sensitivity merge " + out);
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(sq::read_text_file(out + "/report.md"),
+              ::testing::HasSubstr("- layer 3 (" + diverged[0].row.name + ") weight:1 diverged at epoch 1"));
+  r = run_shell(faulty + tiny_sweep_args(out, "0,3"));
+  ASSERT_EQ(r.rc, 0) << r.output;
+  EXPECT_THAT(r.output, ::testing::HasSubstr("0 to do"));
+}

@@ -1,6 +1,8 @@
-// Checkpoints: format 2 is a plain torch.save dict that round-trips the weights, SGD's
-// momentum and the RNG; format 1 files (libtorch archives, written before) still load,
-// through the same bounded reader, optimizer state included.
+// Checkpoints: format 3 is a plain torch.save dict that round-trips the weights, SGD's
+// momentum and the RNG; format 2 files (raw activation scales) load with their scales
+// converted to the log domain, the same forward to the bit; format 1 files (libtorch
+// archives, written before) still load, through the same bounded reader, optimizer state
+// included.
 #include <caffe2/serialize/inline_container.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -11,11 +13,15 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "models/torch_save.h"
+#include "quant/act_quantizer.h"
+#include "quant/quant_backbone.h"
 #include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
 #include "util/checksum.h"
+#include "util/strings.h"
 
 namespace fs = std::filesystem;
 
@@ -94,7 +100,7 @@ void write_format_1(const std::string& path, sq::MobileURSONet& model, torch::op
 
 }  // namespace
 
-TEST(Checkpoint, Format2RoundTripsWeightsMomentumAndRng) {
+TEST(Checkpoint, Format3RoundTripsWeightsMomentumAndRng) {
   const std::string dir = temp("sq_ckpt_v2");
   torch::manual_seed(3);
   sq::MobileURSONet model(sq::test::tiny_model_config());
@@ -111,7 +117,7 @@ TEST(Checkpoint, Format2RoundTripsWeightsMomentumAndRng) {
   EXPECT_TRUE(reader.hasRecord("data.pkl"));
 
   auto loaded = sq::load_checkpoint(dir + "/last.pt");
-  EXPECT_EQ(loaded.meta.format, "spacequant.checkpoint/2");
+  EXPECT_EQ(loaded.meta.format, "spacequant.checkpoint/3");
   EXPECT_EQ(loaded.meta.epoch, 2);
   EXPECT_EQ(sq::state_fingerprint(loaded.model, sq::StateSet::Everything),
             sq::state_fingerprint(model, sq::StateSet::Everything));
@@ -148,4 +154,100 @@ TEST(Checkpoint, Format1FilesStillLoadWithTheirOptimizerState) {
   auto restored = fresh_sgd(loaded.model);
   sq::load_optimizer_state(dir + "/old.pt", *restored);
   expect_same_momentum(*sgd, model, *restored, loaded.model);
+}
+
+// Format 2 held a learned activation scale raw ("X.scale", float32). Such a file, made
+// here from a format 3 one as format 2 wrote it (names, float32 scales, both checksums),
+// loads with every scale converted once (named in `converted` and by `info`), the same
+// scales to the bit, the same exact-evaluation output, and the scales' momentum in the
+// log domain (m_u = m_s / s).
+TEST(Checkpoint, Format2RawActivationScalesConvertOnceToTheLogDomain) {
+  const std::string dir = temp("sq_ckpt_v2_scales");
+  torch::manual_seed(5);
+  const sq::ModelConfig mc = sq::test::tiny_model_config();
+  auto model = sq::make_ursonet(mc, sq::BitWidthConfig::load("paper", sq::LayerTable::build(mc)));
+  for (auto& m : model->named_modules())
+    if (auto* q = m.value()->as<sq::ActQuantizerImpl>(); q && q->options().learned)
+      q->set_scale(0.01 + 0.2 * torch::rand({}).item<double>());
+  auto sgd = stepped_sgd(model);
+  std::map<std::string, double> scales;  // module -> scale, after the steps
+  for (auto& m : model->named_modules())
+    if (auto* q = m.value()->as<sq::ActQuantizerImpl>(); q && q->options().learned) scales[m.key()] = q->scale_value();
+  ASSERT_GE(scales.size(), 10u);
+  sq::CheckpointMeta meta;
+  meta.model = mc;
+  meta.epoch = 1;
+  sq::save_checkpoint(dir + "/new.pt", model, meta, sgd.get());
+
+  // Format 2's bytes: "X.scale" = float32(exp(u)), its momentum m_u * s in float32.
+  sq::TorchDict root = sq::read_torch_dict(dir + "/new.pt");
+  auto& weights = root.dicts.at("model").tensors;
+  std::map<std::string, std::string> renamed;  // new key -> old key
+  for (auto it = weights.begin(); it != weights.end();) {
+    if (!sq::ends_with(it->first, ".log_scale")) {
+      ++it;
+      continue;
+    }
+    const std::string old = it->first.substr(0, it->first.size() - 9) + "scale";
+    renamed[it->first] = old;
+    weights[old] = torch::exp(it->second).to(torch::kFloat32);
+    it = weights.erase(it);
+  }
+  ASSERT_EQ(renamed.size(), scales.size());
+  sq::Fnv1a h;
+  for (const auto& p : model->named_parameters(true)) {
+    const std::string key = renamed.count(p.key()) ? renamed[p.key()] : p.key();
+    const auto t = weights.at(key).contiguous();
+    h.add(key);
+    h.add(t.data_ptr(), t.numel() * t.element_size());
+  }
+  for (const auto& b : model->named_buffers(true)) {
+    const auto t = b.value().contiguous();
+    h.add(b.key());
+    h.add(t.data_ptr(), t.numel() * t.element_size());
+  }
+  auto& momentum = root.dicts.at("optimizer").tensors;
+  const auto params = model->parameters(true);
+  for (auto& [key, m] : momentum) {
+    const size_t group = std::stoul(key), index = std::stoul(key.substr(key.find('.') + 1));
+    const torch::Tensor& p = params.at(2 * index + group);  // fresh_sgd's even / odd groups
+    if (p.scalar_type() == torch::kFloat64) m = (m * torch::exp(p.detach())).to(torch::kFloat32);
+  }
+  sq::Fnv1a train;
+  for (const auto& [key, m] : momentum) {
+    train.add(key);
+    const auto t = m.contiguous();
+    train.add(t.data_ptr(), t.numel() * t.element_size());
+  }
+  const auto rng = root.tensors.at("torch_rng").contiguous();
+  train.add(rng.data_ptr(), rng.numel() * rng.element_size());
+  nlohmann::json j = nlohmann::json::parse(root.strings.at("meta"));
+  j["format"] = "spacequant.checkpoint/2";
+  j["weights_fnv1a"] = sq::hex64(h.value());
+  j["train_fnv1a"] = train.hex();
+  root.strings["meta"] = j.dump();
+  sq::write_torch_dict(dir + "/old.pt", root);
+
+  auto loaded = sq::load_checkpoint(dir + "/old.pt");  // the recorded checksums hold
+  EXPECT_EQ(loaded.meta.format, "spacequant.checkpoint/2");
+  EXPECT_EQ(loaded.converted.size(), scales.size());
+  for (auto& m : loaded.model->named_modules())
+    if (auto* q = m.value()->as<sq::ActQuantizerImpl>(); q && q->options().learned)
+      EXPECT_EQ(q->scale_value(), scales.at(m.key())) << m.key();  // to the bit
+  model->eval();
+  loaded.model->eval();
+  torch::NoGradGuard g;
+  const auto x = torch::rand({2, 3, mc.image_h, mc.image_w});
+  EXPECT_TRUE(torch::equal(model->backbone(x), loaded.model->backbone(x)));
+  auto restored = fresh_sgd(loaded.model);
+  sq::load_optimizer_state(dir + "/old.pt", *restored);
+  const auto lp = loaded.model->parameters(true);
+  for (size_t i = 0; i < params.size(); ++i)
+    EXPECT_TRUE(torch::allclose(momentum_of(*sgd, params[i]), momentum_of(*restored, lp[i]), 1e-5, 1e-7)) << i;
+
+  const auto info = sq::test::run_cli("info --checkpoint " + dir + "/old.pt");
+  ASSERT_EQ(info.rc, 0) << info.output;
+  const auto shown = nlohmann::json::parse(info.output.substr(info.output.find('{')));
+  EXPECT_EQ(shown["converted_on_load"].size(), scales.size());
+  EXPECT_TRUE(sq::load_checkpoint(dir + "/new.pt").converted.empty());
 }

@@ -16,6 +16,7 @@
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
+#include "train/divergence.h"
 #include "train/quant_diagnostics.h"
 #include "train/trainer.h"
 #include "util/fs.h"
@@ -211,7 +212,7 @@ TEST(QuantDiagnostics, HealthyModelPassesAForcedDeadQuantizerIsFlagged) {
   {
     torch::NoGradGuard g;
     for (auto& item : loaded.model->named_parameters(true))
-      if (item.key() == "features.1.shared_quant.scale") item.value().fill_(1e6);
+      if (item.key() == "features.1.shared_quant.log_scale") item.value().fill_(std::log(1e6));
   }
   const auto dead = sq::inspect_quantization(loaded.model, loader, 0, torch::kCPU);
   EXPECT_TRUE(dead.constant_output());
@@ -239,11 +240,11 @@ TEST(QuantDiagnostics, BrokenStateIsAnErrorBeforeAnyCheckpoint) {
   const auto bits = sq::BitWidthConfig::load("paper", sq::LayerTable::build(mc));
   auto fresh = [&] { return sq::make_ursonet(mc, bits); };
   auto model = fresh();
-  sq::check_trainable_state(model, "after epoch 3", "RUN/last.pt");  // healthy: no error
+  sq::check_trainable_state(model, 3, "RUN/last.pt");  // healthy: no error
   torch::NoGradGuard g;
   auto params = model->named_parameters(true);
   params["features.5.conv.1.0.weight"].view(-1)[7] = std::nan("");
-  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, "after epoch 3", "RUN/last.pt"); }),
+  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, 3, "RUN/last.pt"); }),
               ::testing::AllOf(::testing::HasSubstr("after epoch 3: parameter 'features.5.conv.1.0.weight' holds NaN"),
                                ::testing::HasSubstr("'RUN/last.pt' keeps the state before it")));
   model = fresh();
@@ -251,7 +252,49 @@ TEST(QuantDiagnostics, BrokenStateIsAnErrorBeforeAnyCheckpoint) {
   for (const auto& p : model->named_parameters(true))
     if (sq::is_quantizer_state(p.key()) && p.value().dim() == 0 && act_scale.empty()) act_scale = p.key();
   ASSERT_FALSE(act_scale.empty());
-  model->named_parameters(true)[act_scale].fill_(0.0);
-  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, "after epoch 1", "RUN/last.pt"); }),
-              ::testing::HasSubstr("activation quantizer scale '" + act_scale + "' = 0 reached its floor"));
+  model->named_parameters(true)[act_scale].fill_(-200.0);  // log domain: exp(-200) is 0 in float32
+  try {
+    sq::check_trainable_state(model, 1, "RUN/last.pt");
+    ADD_FAILURE() << "a collapsed scale passed";
+  } catch (const sq::TrainingDiverged& d) {
+    EXPECT_THAT(d.what(), ::testing::HasSubstr("activation quantizer scale '" + act_scale + "' = 0 reached its floor"));
+    EXPECT_EQ(d.epoch(), 1);
+    EXPECT_EQ(d.tensor(), act_scale);
+  }
+  model->named_parameters(true)[act_scale].fill_(200.0);
+  EXPECT_THAT(sq::test::error_of([&] { sq::check_trainable_state(model, 2, "RUN/last.pt"); }),
+              ::testing::HasSubstr("reached infinity"));
+}
+
+// `train` alone: a divergence (SPACEQUANT_FAULT_LR: the run at a million times its
+// learning rate) is a named error that keeps last.pt as it was; with --retries 1 it is
+// restarted once from last.pt at 0.3 times the learning rate (RUN/retries.json, the
+// run's config.json), then named with the retry.
+TEST(Qat, ADivergenceIsANamedErrorAndRetriesRestartFromLastPt) {
+  const std::string out = tmp("sq_qat_diverge");
+  const std::string args = "train --data " + sq::test::tiny_dataset() + " --out " + out +
+                           " --image-size 48x64 --width-mult 0.25 --ori-bins 4 --batch 8 --threads 1 --calib-steps 1"
+                           " --epochs 3 --init " + float_run() + "/best.pt --bits w4a4";
+  auto r = sq::test::run_cli(args + " --stop-after 1");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  const std::string faulty = "SPACEQUANT_FAULT_LR=sq_qat_diverge=1e6 " + std::string(SPACEQUANT_CLI_PATH) +
+                             " train --out " + out + " --resume --threads 1";
+  r = sq::test::run_shell(faulty);
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::AllOf(::testing::HasSubstr("epoch 2"), ::testing::HasSubstr("keeps the state before it")));
+  EXPECT_FALSE(sq::file_exists(out + "/retries.json"));
+  EXPECT_EQ(sq::read_checkpoint_meta(out + "/last.pt").epoch, 1);
+  r = sq::test::run_shell(faulty + " --retries 1");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("retry 1 of 1: from last.pt (epoch 1) at lr 0.0003"));
+  EXPECT_THAT(r.output, ::testing::HasSubstr("after 1 restarts at lower learning rates"));
+  const auto retries = sq::read_json_file(out + "/retries.json");
+  ASSERT_EQ(retries.size(), 1u);
+  EXPECT_EQ(retries[0]["epoch"], 2);
+  EXPECT_EQ(retries[0]["restart"], "last.pt (epoch 1)");
+  EXPECT_DOUBLE_EQ(sq::read_json_file(out + "/config.json")["lr"].get<double>(), 0.3 * 0.001);
+  EXPECT_EQ(sq::read_checkpoint_meta(out + "/last.pt").epoch, 1);
+  auto bad = sq::test::run_cli("train --out " + out + " --resume --retries 11");
+  EXPECT_NE(bad.rc, 0);
+  EXPECT_THAT(bad.output, ::testing::HasSubstr("--retries 11 is outside 0..10"));
 }
