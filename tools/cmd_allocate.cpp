@@ -83,7 +83,9 @@ int allocate(int argc, char** argv) {
   if (!missing.empty()) {
     std::string list;
     for (int i : missing) list += (list.empty() ? "" : ",") + std::to_string(i);
+    const size_t diverged = read_diverged_runs(src).size();
     SQ_CHECK(r.count("allow-partial"), "'" << results_path(src) << "': the sweep has no " << sweep_method_name(method) << " weight probe for layers " << list
+                                           << (diverged ? " (" + std::to_string(diverged) + " run(s) diverged: diverged.jsonl)" : std::string())
                                            << "; run them (sensitivity run --method " << sweep_method_name(method)
                                            << " --layers ...) or pass --allow-partial");
   }

@@ -199,4 +199,8 @@ TEST(Sweep, ADivergingLayerIsRecordedAndTheSweepGoesOn) {
   r = run_shell(faulty + tiny_sweep_args(out, "0,3"));
   ASSERT_EQ(r.rc, 0) << r.output;
   EXPECT_THAT(r.output, ::testing::HasSubstr("0 to do"));
+  // Its layer has no sensitivity: an allocation says why it is missing.
+  r = run_cli("allocate --sensitivity " + out + " --out " + out + "/map.json --policy paper --width-mult 0.25");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("(1 run(s) diverged: diverged.jsonl)"));
 }
