@@ -13,6 +13,7 @@
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "sensitivity/ranking.h"
+#include "sensitivity/results.h"
 #include "study/study.h"
 #include "util/cpus.h"
 #include "util/fs.h"
@@ -144,6 +145,12 @@ void figures(std::ostringstream& out, const std::string& dir) {
   if (pngs.empty()) out << "(the sensitivity stage has not run yet)\n";
   for (const auto& f : pngs) out << "![" << f << "](sensitivity/" << f << ")\n";
   out << "\nPer-layer results: `sensitivity/results.csv`, `sensitivity/report.md`.\n\n";
+  const std::vector<DivergedRun> diverged = read_diverged_runs(sdir);
+  if (!diverged.empty()) {
+    out << "Diverged after their retries (no row, so missing from the rankings; `sensitivity/diverged.jsonl`):\n\n";
+    for (const auto& d : diverged) out << "- " << d.text() << "\n";
+    out << "\n";
+  }
 }
 
 double mean(const std::vector<double>& v) {
