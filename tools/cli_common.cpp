@@ -122,6 +122,14 @@ void add_qat_run_options(cxxopts::Options& options, const std::string& milestone
   add_retry_options(options, 2);
 }
 
+void read_deploy_size(const cxxopts::ParseResult& r, int& h, int& w) {
+  h = w = 0;
+  if (!r.count("deploy-size") || r["deploy-size"].as<std::string>().empty()) return;
+  const ImageSize s = parse_image_size(r["deploy-size"].as<std::string>());
+  h = s.h;
+  w = s.w;
+}
+
 void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t) {
   for (const char* f : {"data", "init"}) require(r, f);
   t.data = r["data"].as<std::string>();

@@ -50,4 +50,7 @@ void read_qat_run_options(const cxxopts::ParseResult& r, TrainConfig& t);
 void add_paired_comparison_options(cxxopts::Options& options);
 void read_paired_comparison_options(const cxxopts::ParseResult& r, CompareMapsConfig& c);
 
+// --deploy-size HxW (export, codesign) into h, w; unset or empty: 0, 0 (the training's size).
+void read_deploy_size(const cxxopts::ParseResult& r, int& h, int& w);
+
 }  // namespace sq::cli

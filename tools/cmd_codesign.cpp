@@ -3,6 +3,7 @@
 
 #include "cli_common.h"
 #include "codesign/codesign.h"
+#include "util/strings.h"
 #include "commands.h"
 
 namespace sq::cli {
@@ -13,7 +14,8 @@ int codesign(int argc, char** argv) {
                      "The fastest design on a board at the reference map's accuracy: for each frame rate, bits allocated\n"
                      "from a sensitivity sweep within the board's LUT and BRAM18 at that rate, with uniform and random\n"
                      "controls; every map trained with paired seeds and compared with the reference (the paper map at\n"
-                     "250 FPS); every design folded at its rate. frontier.md / .json / .png in --out.");
+                     "250 FPS); every design folded at its rate; the fastest design at the reference's accuracy exported, simulated\n"
+                     "(rtlsim) and synthesized (synth-rtl). frontier.md / .json / .png in --out.");
   o.add_options()
     ("sensitivity", "sweep directory or results file the allocation reads", cxxopts::value<std::string>())
     ("out", "codesign directory", cxxopts::value<std::string>())
@@ -33,6 +35,15 @@ int codesign(int argc, char** argv) {
     ("random-seed", "seed of the random controls", cxxopts::value<uint64_t>()->default_value("1"))
     ("reference", "the map to match: a preset or a bit-width config file", cxxopts::value<std::string>()->default_value(d.reference))
     ("reference-fps", "the reference's frame rate", cxxopts::value<double>()->default_value("250"))
+    ("deploy-size", "HxW the designs are priced and folded for (default: the training's input size; ESA is measured at "
+                    "the training's)", cxxopts::value<std::string>()->default_value(""))
+    ("measure-frames", "the chosen design: frames through its Verilog by rtlsim (0: no rtlsim)",
+     cxxopts::value<int>()->default_value(std::to_string(d.measure_frames)))
+    ("no-synth", "the chosen design: no synth-rtl (Yosys) of its blocks")
+    ("synth-timeout", "seconds one Yosys run may take", cxxopts::value<int>()->default_value(std::to_string(d.synth_timeout_s)))
+    ("synth-units", "the chosen design: synth-rtl of only these units (comma-separated; default: every block)",
+     cxxopts::value<std::string>()->default_value(""))
+    ("jobs", "Verilator's, the compiler's and Yosys's processes", cxxopts::value<int>()->default_value(std::to_string(d.jobs)))
     ("resume", "continue --out: train only what is missing")
     ("force", "start --out over");
   add_paired_comparison_options(o);
@@ -57,6 +68,12 @@ int codesign(int argc, char** argv) {
   c.control_seed = r["random-seed"].as<uint64_t>();
   c.reference = r["reference"].as<std::string>();
   c.reference_fps = r["reference-fps"].as<double>();
+  read_deploy_size(r, c.deploy_h, c.deploy_w);
+  c.measure_frames = r["measure-frames"].as<int>();
+  c.measure_synthesis = r.count("no-synth") == 0;
+  c.synth_timeout_s = r["synth-timeout"].as<int>();
+  c.jobs = r["jobs"].as<int>();
+  c.synth_units = split_list(r["synth-units"].as<std::string>());
   c.resume = r.count("resume") > 0;
   c.force = r.count("force") > 0;
   (void)run_codesign(c);

@@ -18,6 +18,8 @@ int export_model(int argc, char** argv) {
      cxxopts::value<std::string>()->default_value("zcu104"))
     ("max-utilization", "hls, rtl, finn: the folding keeps LUT, BRAM18, URAM and DSP under this fraction of the board",
      cxxopts::value<double>()->default_value("0.85"))
+    ("deploy-size", "HxW: the graph and designs for this input size; the weights are the same (default: the size "
+                    "the checkpoint was trained at)", cxxopts::value<std::string>()->default_value(""))
     ("backbone-only", "QONNX without the float heads")
     ("batch", "QONNX: the static batch dimension of its input and outputs", cxxopts::value<int64_t>()->default_value("1"))
     ("force", "replace an existing, non-empty --out");
@@ -36,6 +38,7 @@ int export_model(int argc, char** argv) {
   opt.clock_mhz = r["clock-mhz"].as<double>();
   opt.board = r["board"].as<std::string>();
   opt.max_utilization = r["max-utilization"].as<double>();
+  read_deploy_size(r, opt.input_h, opt.input_w);
   const ExportResult res = export_checkpoint(opt);
   std::printf("%s", datatype_report(res.graph).c_str());
   const Value& out = res.graph.value(res.graph.output);

@@ -3,7 +3,6 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"
-#include "sensitivity/results.h"
 #include "study/study.h"
 #include "train/trainer.h"
 
@@ -37,7 +36,12 @@ int study(int argc, char** argv) {
     ("compare-seeds", "compare stage: paired seeds per map", cxxopts::value<int>())
     ("compare-random", "compare stage: random maps of equal cost per budget below 1", cxxopts::value<int>())
     ("compare-epochs", "compare stage: QAT epochs of each run", cxxopts::value<int>())
-    ("allocation-method", "whose sensitivities the allocation uses: qat, ptq or hessian", cxxopts::value<std::string>())
+    ("allocation-method", "whose sensitivities the allocation uses: auto (the one the sweep's measurements rank best), "
+                          "qat, ptq or hessian", cxxopts::value<std::string>())
+    ("codesign-rates", "codesign stage: frame rates of the frontier, e.g. 250,500,1000 ('none': no stage; the quick "
+                       "scale's default)", cxxopts::value<std::string>())
+    ("deploy-size", "codesign stage: HxW the designs are priced and folded for", cxxopts::value<std::string>())
+    ("no-codesign-synth", "codesign stage: no synth-rtl (Yosys) of the chosen design")
     ("target-fps", "frame rate of the folding", cxxopts::value<double>())
     ("clock-mhz", "accelerator clock", cxxopts::value<double>())
     ("board", "zcu104 or ultra96", cxxopts::value<std::string>())
@@ -77,10 +81,13 @@ int study(int argc, char** argv) {
   if (r.count("compare-seeds")) c.compare_seeds = r["compare-seeds"].as<int>();
   if (r.count("compare-random")) c.compare_random = r["compare-random"].as<int>();
   if (r.count("compare-epochs")) c.compare_epochs = r["compare-epochs"].as<int>();
-  if (r.count("allocation-method")) {
-    c.allocation_method = r["allocation-method"].as<std::string>();
-    parse_sweep_method(c.allocation_method);  // validates
+  if (r.count("allocation-method")) c.allocation_method = r["allocation-method"].as<std::string>();  // run_study checks it
+  if (r.count("codesign-rates")) {
+    const std::string text = r["codesign-rates"].as<std::string>();
+    c.codesign_rates = text == "none" ? std::vector<double>{} : parse_number_list("codesign-rates", text);
   }
+  if (r.count("deploy-size")) read_deploy_size(r, c.deploy_h, c.deploy_w);
+  if (r.count("no-codesign-synth")) c.codesign_synthesis = false;
   if (r.count("target-fps")) c.target_fps = r["target-fps"].as<double>();
   if (r.count("clock-mhz")) c.clock_mhz = r["clock-mhz"].as<double>();
   if (r.count("board")) c.board = r["board"].as<std::string>();

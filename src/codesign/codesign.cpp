@@ -8,6 +8,7 @@
 #include <set>
 #include <sstream>
 
+#include "codesign/measure.h"
 #include "export/dataflow/cost_model.h"
 #include "export/dataflow/layer_cost.h"
 #include "export/exporter.h"
@@ -43,6 +44,7 @@ nlohmann::json recorded_config(const CodesignConfig& c) {
           {"clock_mhz", c.clock_mhz},
           {"allocation_budget", c.allocation_budget},
           {"max_utilization", c.max_utilization},
+          {"deploy_size", {c.deploy_h, c.deploy_w}},
           {"weight_candidates", c.weight_candidates},
           {"act_candidates", c.act_candidates},
           {"shared_act_bits", c.shared_act_bits},
@@ -67,6 +69,9 @@ void check_config(const CodesignConfig& c) {
   SQ_CHECK(c.max_utilization > 0 && c.max_utilization <= 1,
            "codesign: --max-utilization " << c.max_utilization << " is not a share of the board; allowed: (0, 1]");
   SQ_CHECK(c.random_controls >= 0 && c.random_controls <= 20, "codesign: --random " << c.random_controls << " is outside 0..20");
+  SQ_CHECK((c.deploy_h > 0) == (c.deploy_w > 0), "codesign: --deploy-size " << c.deploy_h << "x" << c.deploy_w << " names one side");
+  SQ_CHECK(c.measure_frames >= 0 && c.measure_frames <= 1000, "codesign: --measure-frames " << c.measure_frames << " is outside 0..1000");
+  SQ_CHECK(c.synth_timeout_s >= 0, "codesign: --synth-timeout " << c.synth_timeout_s << " is negative");
   SQ_CHECK(c.reference_fps > 0, "codesign: --reference-fps " << c.reference_fps << " is not above 0");
   if (c.method != "auto") parse_sweep_method(c.method);  // names the methods there are
   SQ_CHECK(!c.sensitivity.empty(), "codesign: --sensitivity (the sweep the allocation reads) is required");
@@ -194,7 +199,16 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
   std::sort(c.rates.begin(), c.rates.end());
   check_config(c);
   // Everything an input can be wrong about is checked before anything is written.
-  const LayerTable table = LayerTable::build(with_init_model(c.compare).train.model);
+  const ModelConfig trained_model = with_init_model(c.compare).train.model;
+  const LayerTable table = LayerTable::build(trained_model);
+  // The hardware is priced at the deployment's input size (the weights are the same).
+  ModelConfig deployed_model = trained_model;
+  if (c.deploy_h > 0) {
+    deployed_model.image_h = c.deploy_h;
+    deployed_model.image_w = c.deploy_w;
+    validate_model_config(deployed_model, "codesign --deploy-size");
+  }
+  const LayerTable deploy_table = LayerTable::build(deployed_model);
   const BitWidthConfig reference = BitWidthConfig::load(c.reference, table);
   SQ_CHECK(!reference.is_float(), "codesign: --reference '" << c.reference << "' is Float32");
   const std::string record = join_path(c.out, "codesign.json");
@@ -239,12 +253,12 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
     ref.role = "reference";
     ref.name = "reference";
     ref.bits = reference;
-    ref.layer_cost = budget_used(costs_at(c, table, reference, c.reference_fps), weights_of(reference), acts_of(reference));
+    ref.layer_cost = budget_used(costs_at(c, deploy_table, reference, c.reference_fps), weights_of(reference), acts_of(reference));
     designs.push_back(ref);
   }
   std::filesystem::create_directories(join_path(c.out, "maps"));
   for (double rate : c.rates) {
-    const BudgetCosts bc = costs_at(c, table, reference, rate);
+    const BudgetCosts bc = costs_at(c, deploy_table, reference, rate);
     const std::vector<double> budgets = {c.allocation_budget * board.capacity.lut, c.allocation_budget * board.capacity.bram18};
     const std::string prefix = "r" + rate_text(rate) + "_";
     std::vector<std::pair<std::string, Allocation>> maps;
@@ -319,7 +333,7 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
     const std::string ckpt = join_path(cm.out, "runs/" + d.trained + "/seed1/best.pt");
     if (file_exists(ckpt)) {
       try {
-        const FoldingPlan p = fold_checkpoint(ckpt, d.rate, c.clock_mhz, c.board, c.max_utilization);
+        const FoldingPlan p = fold_checkpoint(ckpt, d.rate, c.clock_mhz, c.board, c.max_utilization, c.deploy_h, c.deploy_w);
         row["design"] = {{"resources", resources_json(p.total)},
                          {"utilization", p.utilization},
                          {"binding", p.binding},
@@ -354,9 +368,45 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
                              {"designs", rows_json},
                              {"unallocated", unallocated}};
   frontier["answer"] = answer_of(rows_json, c.rates);
-  write_json_atomic(join_path(c.out, "frontier.json"), frontier);
-  write_file_atomic(join_path(c.out, "frontier.md"), frontier_markdown(frontier));
-  write_frontier_figure(frontier, join_path(c.out, "frontier.png"));
+  const auto write_frontier = [&] {
+    write_json_atomic(join_path(c.out, "frontier.json"), frontier);
+    write_file_atomic(join_path(c.out, "frontier.md"), frontier_markdown(frontier));
+    write_frontier_figure(frontier, join_path(c.out, "frontier.png"));
+  };
+  write_frontier();  // before the measurement, which can take long
+
+  // The chosen design: the answer's; without one the reference's.
+  if (c.measure_frames > 0 || c.measure_synthesis) {
+    const double best = frontier["answer"]["highest_fps"].get<double>();
+    const nlohmann::json* chosen = nullptr;
+    for (const auto& r : rows_json)
+      if (best > 0 ? r.at("role") == "alloc" && r.at("fps").get<double>() == best : r.at("role") == "reference") chosen = &r;
+    DesignMeasurementOptions m;
+    m.dir = join_path(c.out, "chosen");
+    m.checkpoint = join_path(cm.out, "runs/" + chosen->at("trained_as").get<std::string>() + "/seed1/best.pt");
+    m.data = c.compare.train.data;
+    m.fps = chosen->at("fps").get<double>();
+    m.clock_mhz = c.clock_mhz;
+    m.board = c.board;
+    m.max_utilization = c.max_utilization;
+    m.input_h = c.deploy_h;
+    m.input_w = c.deploy_w;
+    m.frames = c.measure_frames;
+    m.synthesize = c.measure_synthesis;
+    m.synth_timeout_s = c.synth_timeout_s;
+    m.synth_units = c.synth_units;
+    m.jobs = c.jobs;
+    nlohmann::json measured = {{"map", chosen->at("map")},
+                               {"fps", m.fps},
+                               {"why", best > 0 ? "the answer's design" : "no allocated design is at the reference's accuracy: the reference's"}};
+    if (file_exists(m.checkpoint)) {
+      measured.update(measure_design(m));
+    } else {
+      measured["export_error"] = "no trained checkpoint '" + m.checkpoint + "'";
+    }
+    frontier["chosen"] = measured;
+    write_frontier();
+  }
   std::printf("%s\nwrote %s/frontier.md, frontier.json, frontier.png\n", frontier["answer"]["line"].get<std::string>().c_str(),
               c.out.c_str());
   return frontier;

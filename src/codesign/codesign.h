@@ -7,7 +7,8 @@
 // against the reference (the paper map at 250 FPS) by compare-maps' machinery
 // (selection split, report split, bootstrap CIs, TOST margin); each trained design is
 // folded at its rate on the board (the whole design: units, width converters, FIFOs),
-// which says whether it fits. The frontier:
+// which says whether it fits; the chosen design (the answer) is exported and measured by
+// rtlsim and synth-rtl (codesign/measure.h). The frontier:
 //   DIR/maps/NAME.json        the bit-width maps (r500_alloc, r500_uniform, r500_random1, ...)
 //   DIR/compare/              compare-maps' runs, comparison.json and report.md
 //   DIR/frontier.json, .md    per rate and design: map, costs, the design's resources and
@@ -15,6 +16,7 @@
 //                             and the answer: the highest rate whose allocated design
 //                             fits and is equivalent to or better than the reference
 //   DIR/frontier.png          ESA with 95% CI against the frame rate
+//   DIR/chosen/               the chosen design's export, rtlsim.json, rtl/synthesis.md
 //   DIR/codesign.json         the config, checked on --resume
 // The allocation reads the sensitivities of --method, by default the method the sweep's
 // own measurements rank best (its choice and reason are in the frontier).
@@ -43,6 +45,9 @@ struct CodesignConfig {
   // units (the width converters and FIFOs take part of the rest).
   double allocation_budget = 0.75;
   double max_utilization = 0.85;   // a design fits when every resource is within this share
+  // The designs' input size (0: the size training uses): the allocation prices and the
+  // folding folds each layer at it; accuracy is measured at the training's.
+  int deploy_h = 0, deploy_w = 0;
   std::vector<int> weight_candidates{3, 4, 6, 8};
   std::vector<int> act_candidates{4};
   int shared_act_bits = 4;
@@ -51,6 +56,13 @@ struct CodesignConfig {
   uint64_t control_seed = 1;
   std::string reference = "paper";  // a preset or a bit-width config file
   double reference_fps = 250;
+  // The chosen design (the answer's; without one the reference) measured: rtlsim of this
+  // many frames (0: none) and synth-rtl of its blocks (codesign/measure.h).
+  int measure_frames = 3;
+  bool measure_synthesis = true;
+  int synth_timeout_s = 300;
+  std::vector<std::string> synth_units;  // only these units (empty: every block)
+  int jobs = 2;
   CompareMapsConfig compare;  // seeds, train (data, init, epochs, ...), margin, splits; out and maps are set here
   bool resume = false, force = false;
 };

@@ -76,6 +76,55 @@ void marker(cv::Mat& img, cv::Point at, Role r, bool fits) {
   }
 }
 
+// Where the designs are at another input size than the training's.
+std::string deploy_note(const nlohmann::json& config) {
+  if (!config.contains("deploy_size") || config.at("deploy_size").at(0).get<int>() <= 0) return "";
+  return " The designs are priced and folded for " + std::to_string(config.at("deploy_size").at(0).get<int>()) + "x" +
+         std::to_string(config.at("deploy_size").at(1).get<int>()) +
+         " input (--deploy-size); the ESA is measured at the training's input size.";
+}
+
+// The chosen design's rtlsim and synth-rtl, in a few lines.
+void chosen_section(std::ostringstream& out, const nlohmann::json& m) {
+  out << "\n## The chosen design measured\n\n`" << m.at("map").get<std::string>() << "` at " << format_double("%g", m.at("fps").get<double>())
+      << " FPS (" << m.at("why").get<std::string>() << "), exported as Verilog to chosen/export/.\n\n";
+  if (m.contains("export_error")) {
+    out << "- Not exported: " << m.at("export_error").get<std::string>() << "\n";
+    return;
+  }
+  if (m.contains("rtlsim")) {
+    const nlohmann::json& r = m.at("rtlsim");
+    if (r.contains("error"))
+      out << "- rtlsim failed: " << r.at("error").get<std::string>() << "\n";
+    else
+      out << "- rtlsim (Verilator): " << r.at("frames").get<int>() << " frames, " << r.at("codes").get<int64_t>() << " codes, "
+          << r.at("mismatches").get<int64_t>() << " differ from the integer engine"
+          << (r.at("bit_exact").get<bool>() ? " (bit-exact)" : " (**not bit-exact**)") << "; "
+          << format_double("%.1f", r.at("fps").get<double>()) << " FPS measured (" << r.at("interval_cycles").get<int64_t>()
+          << " clocks a frame), " << format_double("%.1f", r.at("estimated_fps").get<double>()) << " estimated (chosen/rtlsim.json).\n";
+  }
+  if (m.contains("synthesis")) {
+    const nlohmann::json& y = m.at("synthesis");
+    if (y.contains("error")) {
+      out << "- synth-rtl failed: " << y.at("error").get<std::string>() << "\n";
+    } else {
+      const nlohmann::json& u = y.at("utilization");
+      const bool partial = y.contains("units") && !y.at("units").empty();
+      out << "- synth-rtl (" << y.at("yosys").get<std::string>() << ", "
+          << (partial ? "only the blocks of " + y.at("units").dump() + ", a part of the design" : std::string("every block"))
+          << " out of context): "
+          << format_double("%.0f", y.at("lut").get<double>()) << " LUT (" << format_double("%.1f", 100 * u.at("lut").get<double>()) << "%), "
+          << format_double("%.0f", y.at("bram18").get<double>()) << " BRAM18 (" << format_double("%.1f", 100 * u.at("bram18").get<double>())
+          << "%), " << format_double("%.0f", y.at("dsp").get<double>()) << " DSP (" << format_double("%.1f", 100 * u.at("dsp").get<double>())
+          << "%) of the board; the cost model " << format_double("%.0f", y.at("model").at("lut").get<double>()) << " LUT, "
+          << format_double("%.0f", y.at("model").at("bram18").get<double>()) << " BRAM18; deepest block "
+          << y.at("levels").get<int>() << " logic levels (limit " << y.at("level_limit").get<int>() << ")";
+      if (y.at("timed_out").get<int64_t>() > 0) out << "; **" << y.at("timed_out").get<int64_t>() << " blocks not mapped in time, not in the totals**";
+      out << " (chosen/export/rtl/synthesis.md).\n";
+    }
+  }
+}
+
 }  // namespace
 
 std::string frontier_markdown(const nlohmann::json& f) {
@@ -92,7 +141,7 @@ std::string frontier_markdown(const nlohmann::json& f) {
       << format_double("%g", c.at("reference_fps").get<double>()) << " FPS) by paired bootstrap CIs and TOST with margin "
       << format_double("%g", f.at("margin").get<double>()) << " ESA (lower ESA is better). A design fits when its whole folded design "
       << "(units, width converters, FIFOs; the first seed's checkpoint) takes at most "
-      << format_double("%.0f", 100 * c.at("max_utilization").get<double>()) << "% of every resource.\n\n"
+      << format_double("%.0f", 100 * c.at("max_utilization").get<double>()) << "% of every resource." << deploy_note(c) << "\n\n"
       << "| FPS | design | map | weight kbits | the layers' units (LUT, BRAM18) | the whole design | ESA [95% CI] | "
          "against the reference (ESA difference [95% CI]) |\n|---|---|---|---|---|---|---|---|\n";
   for (const auto& d : f.at("designs")) {
@@ -108,6 +157,7 @@ std::string frontier_markdown(const nlohmann::json& f) {
     for (const auto& u : f.at("unallocated"))
       out << "- " << format_double("%g", u.at("fps").get<double>()) << " FPS: " << u.at("reason").get<std::string>() << "\n";
   }
+  if (f.contains("chosen")) chosen_section(out, f.at("chosen"));
   out << "\nThe figure: frontier.png (ESA with its 95% CI against the frame rate; filled markers fit the board, "
          "hollow ones do not).\n";
   return out.str();

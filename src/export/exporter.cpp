@@ -42,8 +42,8 @@ std::vector<ExportFormat> parse_export_formats(const std::string& list) {
 }
 
 FoldingPlan fold_checkpoint(const std::string& checkpoint, double target_fps, double clock_mhz, const std::string& board,
-                            double max_utilization) {
-  LoadedCheckpoint loaded = load_checkpoint(checkpoint);
+                            double max_utilization, int input_h, int input_w) {
+  LoadedCheckpoint loaded = load_checkpoint(checkpoint, input_h, input_w);
   SQ_CHECK(loaded.model->quantized(), "folding: checkpoint '" << checkpoint << "' is Float32; a design needs a quantized one");
   loaded.model->to(torch::kCPU);
   loaded.model->eval();
@@ -54,7 +54,7 @@ FoldingPlan fold_checkpoint(const std::string& checkpoint, double target_fps, do
 ExportResult export_checkpoint(const ExportOptions& o) {
   SQ_CHECK(o.qonnx_batch >= 1, "export: --batch " << o.qonnx_batch << " is not a batch size; allowed: 1 or more "
                                                   "(the QONNX model's static batch dimension, default 1)");
-  LoadedCheckpoint loaded = load_checkpoint(o.checkpoint);
+  LoadedCheckpoint loaded = load_checkpoint(o.checkpoint, o.input_h, o.input_w);
   SQ_CHECK(loaded.model->quantized(), "export: checkpoint '" << o.checkpoint
                                                             << "' is Float32; export needs a quantized checkpoint (train --bits CFG --init "
                                                             << o.checkpoint << ")");

@@ -44,6 +44,9 @@ struct ExportOptions {
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
   double max_utilization = 0.85;  // of every resource of the board, in the folding
+  // > 0: the design for this input size instead of the training's (the weights are the
+  // same; the integer graph, the folding and the designs are the deployment's).
+  int input_h = 0, input_w = 0;
 };
 
 struct ExportResult {
@@ -57,9 +60,9 @@ ExportResult export_checkpoint(const ExportOptions& o);
 
 // The folding a quantized checkpoint's design gets at a frame rate (what `export
 // --format rtl` writes to folding.md), without writing anything: its resources, fit and
-// estimated frame rate.
+// estimated frame rate. input_h, input_w > 0: at that input size (ExportOptions).
 FoldingPlan fold_checkpoint(const std::string& checkpoint, double target_fps, double clock_mhz, const std::string& board,
-                            double max_utilization = 0.85);
+                            double max_utilization = 0.85, int input_h = 0, int input_w = 0);
 
 // One line per conv: name, weight / accumulator / output datatypes, thresholds.
 std::string datatype_report(const ExportGraph& streamlined);

@@ -9,6 +9,7 @@
 #include <sstream>
 #include <thread>
 
+#include "codesign/codesign.h"
 #include "export/engine_agreement.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
@@ -211,7 +212,9 @@ void allocation(std::ostringstream& out, const std::string& dir) {
       fpga{esa("seed_rows", "allocated (FPGA budget) mixed QAT"), esa("seed_rows", "allocated (FPGA budget) mixed QAT, seed 2")};
   const nlohmann::json f = a.value("fpga", nlohmann::json::object());
   const double paper_mean = mean(paper);
-  out << "Sensitivities of method `" << a.at("method").get<std::string>() << "`; the same Float32 model, two seeds "
+  out << "Sensitivities of method `" << a.at("method").get<std::string>() << "`"
+      << (a.contains("method_reason") ? " (chosen: " + a.at("method_reason").get<std::string>() + ")" : std::string())
+      << "; the same Float32 model, two seeds "
       << "each (the second seed changes the training order, not the split). Budgets: the paper map's weight memory, "
       << "and the LUT and BRAM18 of its units folded for the target frame rate"
       << (f.empty() ? "" : " (" + fmt("%.0f", f.at("budget_lut").get<double>()) + " LUT, " +
@@ -372,6 +375,20 @@ void comparison(std::ostringstream& out, const std::string& dir, const nlohmann:
       << read_text_file(join_path(dir, "compare/pareto.md")) << "\n";
 }
 
+// The codesign stage's frontier: its answer, table and figure (codesign/frontier.md).
+void codesign(std::ostringstream& out, const std::string& dir, const nlohmann::json& config) {
+  if (!config.contains("codesign") || config["codesign"]["rates"].empty()) return;
+  out << "## How fast at the paper map's accuracy? (codesign)\n\n";
+  const std::string path = join_path(dir, "codesign/frontier.json");
+  if (!file_exists(path)) {
+    out << "(the codesign stage has not run yet)\n\n";
+    return;
+  }
+  std::string md = frontier_markdown(read_json_file(path));
+  md = md.substr(md.find('\n') + 1);  // its own title
+  out << md << "\n![ESA against frame rate](codesign/frontier.png)\n\nDetails: `codesign/frontier.md`.\n\n";
+}
+
 std::string study_report(const std::string& dir, const nlohmann::json& state) {
   std::ostringstream out;
   const nlohmann::json& config = state.at("config");
@@ -389,6 +406,7 @@ std::string study_report(const std::string& dir, const nlohmann::json& state) {
   bit_map(out, dir, config);
   folding(out, dir);
   comparison(out, dir, config);
+  codesign(out, dir, config);
   out << "## Stage times\n\n| stage | seconds |\n|---|---|\n";
   double total = 0;
   for (const auto& s : study_stages()) {

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "codesign/codesign.h"
 #include "export/exporter.h"
 #include "export/dataflow/cost_model.h"
 #include "export/dataflow/layer_cost.h"
@@ -21,6 +22,7 @@
 #include "sensitivity/allocate.h"
 #include "sensitivity/compare_maps.h"
 #include "sensitivity/controls.h"
+#include "sensitivity/method_choice.h"
 #include "sensitivity/plot.h"
 #include "sensitivity/sweep.h"
 #include "study/report.h"
@@ -54,6 +56,7 @@ StudyConfig StudyConfig::for_scale(const std::string& scale) {
     c.compare_random = 5;
     c.compare_epochs = c.qat_epochs;
     c.compare_controls_at_paper_budget = true;
+    c.codesign_rates = {250, 375, 500, 750, 1000};
   } else {
     SQ_FAIL("--scale '" << scale << "': allowed: quick, full");
   }
@@ -83,6 +86,8 @@ nlohmann::json study_config_to_json(const StudyConfig& c) {
             {"random", c.compare_random},
             {"epochs", c.compare_epochs},
             {"controls_at_paper_budget", c.compare_controls_at_paper_budget}}},
+          {"codesign",
+           {{"rates", c.codesign_rates}, {"deploy_size", {c.deploy_h, c.deploy_w}}, {"synthesis", c.codesign_synthesis}}},
           {"target_fps", c.target_fps},
           {"clock_mhz", c.clock_mhz},
           {"board", c.board},
@@ -125,6 +130,16 @@ StudyConfig study_config_from_json(const nlohmann::json& j, const std::string& w
     } else {
       c.compare_budgets.clear();
     }
+    if (j.contains("codesign")) {  // studies from before the codesign stage have none
+      const auto& k = j.at("codesign");
+      const std::string w = "'" + where + "': 'codesign'.";
+      for (const auto& r : k.at("rates")) c.codesign_rates.push_back(json_number<double>(r, w + "rates"));
+      c.deploy_h = json_number<int>(k.at("deploy_size").at(0), w + "deploy_size");
+      c.deploy_w = json_number<int>(k.at("deploy_size").at(1), w + "deploy_size");
+      c.codesign_synthesis = k.at("synthesis").get<bool>();
+    } else {
+      c.codesign_rates.clear();
+    }
     c.target_fps = json_number<double>(j.at("target_fps"), "'" + where + "': 'target_fps'");
     c.clock_mhz = json_number<double>(j.at("clock_mhz"), "'" + where + "': 'clock_mhz'");
     c.board = j.at("board");
@@ -145,7 +160,7 @@ const std::vector<std::string>& study_stages() {
   static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
                                                "paper",       "allocated", "paper_seed2",     "allocated_seed2",
                                                "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim",
-                                               "rtlsim", "compare"};
+                                               "rtlsim", "compare", "codesign"};
   return stages;
 }
 
@@ -231,13 +246,23 @@ void sensitivity_stage(const StudyConfig& c, const StudyPaths& p) {
 // Weight bits from the allocation method's sensitivities within the paper config's
 // weight memory; layers it did not measure keep the paper's bits; the paper map stays
 // unless the predicted gain is outside the uncertainty.
+// The method the allocation reads: the configured one, or with "auto" the one the sweep's
+// own measurements rank best (its test-retest or its agreement with the QAT drops).
+MethodChoice allocation_method(const StudyConfig& c, const std::vector<SweepRow>& rows, const LayerTable& table) {
+  if (c.allocation_method != "auto") return {c.allocation_method, c.allocation_method + ": as configured (--allocation-method)"};
+  return choose_allocation_method(rows, table);
+}
+
 void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
   ModelConfig mc = c.model;
   const LayerTable table = LayerTable::build(mc);
   const BitWidthConfig paper = BitWidthConfig::preset("paper", table);
-  const SweepMethod method = parse_sweep_method(c.allocation_method);
+  const auto rows = read_sweep_results(p.at("sensitivity"));
+  const MethodChoice choice = allocation_method(c, rows, table);
+  std::printf("study allocate: sensitivities of %s\n", choice.reason.c_str());
+  const SweepMethod method = parse_sweep_method(choice.method);
   double noise = 0;
-  const auto costs = layer_costs(read_sweep_results(p.at("sensitivity")), table, method, &noise);
+  const auto costs = layer_costs(rows, table, method, &noise);
   std::vector<int> fixed(costs.size(), 0);
   for (int i : unmeasured_layers(costs)) fixed[i] = paper.layer(i).weight_bits;
   const Allocation best =
@@ -265,7 +290,8 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
   write_json_atomic(p.at("allocated_fpga.json"), f.config.to_json());
   write_json_atomic(p.at("allocated.json"), a.config.to_json());
   write_json_atomic(p.at("allocated_bit_width.json"), config_to_fpga_spacepose(a.config, table));
-  write_json_atomic(p.at("allocation.json"), {{"method", c.allocation_method},
+  write_json_atomic(p.at("allocation.json"), {{"method", choice.method},
+                                              {"method_reason", choice.reason},
                                               {"baseline_spread", noise},
                                               {"weight_kbits", a.weight_kbits},
                                               {"paper_weight_kbits", weight_kbits(paper, table)},
@@ -288,7 +314,7 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
                                                 {"kept_paper_map", f.kept_reference}}}});
   std::printf("study allocate (%s): %.1f kbits of weights (paper %.1f), predicted loss %.4g +- %.4g against the "
               "paper map's %.4g%s\n",
-              c.allocation_method.c_str(), a.weight_kbits, weight_kbits(paper, table), a.predicted_loss,
+              choice.method.c_str(), a.weight_kbits, weight_kbits(paper, table), a.predicted_loss,
               a.predicted_sigma, a.reference_loss,
               a.kept_reference ? ": the gain is inside the uncertainty, the paper map is kept" : "");
 }
@@ -474,8 +500,9 @@ void compare_stage(const StudyConfig& c, const StudyPaths& p) {
   }
   const LayerTable table = LayerTable::build(c.model);
   const BitWidthConfig paper = BitWidthConfig::preset("paper", table);
-  const auto costs =
-      layer_costs(read_sweep_results(p.at("sensitivity")), table, parse_sweep_method(c.allocation_method));
+  // The allocate stage's method (its choice with auto).
+  const std::string method = read_json_file(p.at("allocation.json")).at("method");
+  const auto costs = layer_costs(read_sweep_results(p.at("sensitivity")), table, parse_sweep_method(method));
   AllocationRequest req;
   req.weight_candidates = c.compare_candidates;
   req.act_candidates = {paper.shared_act_bits()};
@@ -531,6 +558,40 @@ void compare_stage(const StudyConfig& c, const StudyPaths& p) {
   write_file_atomic(p.at("compare/pareto.md"), pareto_table_markdown(comparisons, names));
 }
 
+// The frame rate / accuracy frontier on the board, the paper map at the target rate as
+// the reference, trained like the compare stage's runs.
+void codesign_stage(const StudyConfig& c, const StudyPaths& p) {
+  if (c.codesign_rates.empty()) {
+    std::printf("study codesign: no rates (--codesign-rates none), no frontier\n");
+    return;
+  }
+  CodesignConfig d;
+  d.out = p.at("codesign");
+  d.sensitivity = p.at("sensitivity");
+  d.method = read_json_file(p.at("allocation.json")).at("method");  // the allocate stage's
+  d.rates = c.codesign_rates;
+  d.board = c.board;
+  d.clock_mhz = c.clock_mhz;
+  d.deploy_h = c.deploy_h;
+  d.deploy_w = c.deploy_w;
+  d.weight_candidates = c.candidates;
+  d.random_controls = std::min(c.compare_random, 1);
+  d.control_seed = c.seed;
+  d.reference_fps = c.target_fps;
+  d.measure_frames = c.rtlsim_images > 0 ? std::min(c.rtlsim_images, 3) : 0;
+  d.measure_synthesis = c.codesign_synthesis;
+  d.jobs = std::max(1, c.threads);
+  d.compare.seeds = c.compare_seeds;
+  d.compare.train = train_config(c, p, "paper");
+  d.compare.train.epochs = c.compare_epochs;
+  d.compare.train.bits.clear();
+  d.compare.train.resume = d.compare.train.force = false;
+  d.resume = file_exists(join_path(d.out, "codesign.json"));  // a killed stage continues
+  d.force = !d.resume;
+  const nlohmann::json f = run_codesign(d);
+  std::printf("study codesign: %s\n", f.at("answer").at("line").get<std::string>().c_str());
+}
+
 void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
   static const std::set<std::string> training{"float",       "int8",           "paper",
                                                "allocated",   "paper_seed2",    "allocated_seed2",
@@ -543,14 +604,20 @@ void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths&
   if (stage == "csim") return csim_stage(c, p);
   if (stage == "rtlsim") return rtlsim_stage(c, p);
   if (stage == "compare") return compare_stage(c, p);
+  if (stage == "codesign") return codesign_stage(c, p);
   SQ_FAIL("study: unknown stage '" << stage << "'");
 }
 
 // What run_study refuses before it writes anything; errors name the flag and the value.
 void check_study_config(const StudyConfig& c) {
-  SQ_CHECK(c.allocation_method == "qat" || c.allocation_method == "ptq" || c.allocation_method == "hessian",
+  SQ_CHECK(c.allocation_method == "auto" || c.allocation_method == "qat" || c.allocation_method == "ptq" ||
+               c.allocation_method == "hessian",
            "study: --allocation-method '" << c.allocation_method
-                                          << "': allowed: qat, ptq, hessian (the methods the sensitivity stage runs)");
+                                          << "': allowed: auto, qat, ptq, hessian (the methods the sensitivity stage runs)");
+  for (size_t i = 0; i < c.codesign_rates.size(); ++i)
+    SQ_CHECK(c.codesign_rates[i] > 0 && (i == 0 || c.codesign_rates[i] > c.codesign_rates[i - 1]),
+             "study: --codesign-rates: " << c.codesign_rates[i] << ": allowed: frame rates above 0, rising");
+  SQ_CHECK(c.deploy_h > 0 && c.deploy_w > 0, "study: --deploy-size " << c.deploy_h << "x" << c.deploy_w << " is not an input size");
   for (const double f : c.compare_budgets)
     SQ_CHECK(f > 0 && f <= 1, "study: --compare-budgets: " << f << " is not a fraction of the paper map's weight memory; "
                                                               "allowed: (0, 1]");
@@ -601,7 +668,7 @@ StudyResult run_study(const StudyConfig& requested) {
     for (const char* old : {"float", "int8", "sensitivity", "paper", "allocated", "paper_seed2", "allocated_seed2",
                             "allocated_fpga", "allocated_fpga_seed2", "allocated_fpga.json", "export",
                             "allocated.json", "allocated_bit_width.json", "allocation.json", "eval.json", "csim.json", "rtlsim.json",
-                            "compare", "report.md"})
+                            "compare", "codesign", "report.md"})
       fs::remove_all(p.at(old));
     state = {{"format", "spacequant.study/1"}, {"config", study_config_to_json(c)}, {"stages", nlohmann::json::object()}};
     write_json_atomic(state_path, state);

@@ -6,7 +6,9 @@
 //                three methods: qat (the paper's, on sweep_layers),
 //                ptq and hessian (every layer), baselines twice    DIR/sensitivity/
 //   allocate     weight bits per layer from allocation_method's
-//                sensitivities within the paper config's weight
+//                sensitivities (auto: the method the sweep's own
+//                measurements rank best, sensitivity/method_choice.h;
+//                allocation.json says which and why) within the paper config's weight
 //                memory; the paper map kept unless the predicted
 //                gain exceeds its uncertainty                      DIR/allocated.json, allocation.json
 //   paper        QAT with the paper's bit widths                   DIR/paper/
@@ -31,6 +33,12 @@
 //                map against the paper map, below it the allocation
 //                against uniform, compare_random random and the
 //                reversed maps of the same cost; Pareto figures    DIR/compare/
+//   codesign     the frame rate / accuracy frontier on the board
+//                (codesign/codesign.h) for codesign_rates at the
+//                deployment size, with compare's seeds and epochs;
+//                the fastest design at the paper map's accuracy
+//                exported, simulated and synthesized (none: no
+//                rates, the quick scale's default)                  DIR/codesign/
 // then DIR/report.md (report.h) from what the stages wrote. DIR/study.json records the
 // config and each finished stage with its time; --resume skips finished stages and
 // continues a stage a kill interrupted (training resumes from last.pt, the sweep
@@ -59,7 +67,7 @@ struct StudyConfig {
   int ptq_images = 256;               // ptq: batch-norm re-estimation images
   int hessian_samples = 64;           // hessian: Hutchinson samples
   int rtlsim_images = 8;              // rtlsim: validation frames through the Verilog (0: no rtlsim stage)
-  std::string allocation_method = "hessian";  // whose sensitivities the allocation uses
+  std::string allocation_method = "auto";  // whose sensitivities the allocation uses (auto: by the sweep's evidence)
   std::vector<int> candidates{3, 4, 6, 8};  // allocation's weight bit widths
   // The compare stage (empty budgets: no such stage).
   std::vector<double> compare_budgets{1.0, 0.7};      // fractions of the paper map's weight memory
@@ -68,6 +76,10 @@ struct StudyConfig {
   int compare_random = 3;                             // random maps of equal cost per budget below 1
   int compare_epochs = 2;                             // QAT epochs of each comparison run
   bool compare_controls_at_paper_budget = false;      // also uniform / random / reversed at 1.0
+  // The codesign stage (empty rates: no such stage): the designs at deploy_h x deploy_w.
+  std::vector<double> codesign_rates;
+  int deploy_h = 240, deploy_w = 240;
+  bool codesign_synthesis = true;  // synth-rtl of the chosen design (Yosys; tens of minutes at 240x240)
   double target_fps = 250, clock_mhz = 187.5;
   std::string board = "zcu104";
   uint64_t seed = 1001;
@@ -83,7 +95,8 @@ struct StudyConfig {
   // the comparison at budgets 1.0 and 0.7 with 3 seeds of 2-epoch QAT and 3 random
   // maps; "full": the paper's protocol (240x240, 20-epoch QAT, all 52 layers), the
   // comparison at 1.0, 0.7 and 0.5 with 8 seeds, 5 random maps and every control at every
-  // budget. Errors name the value and what is allowed.
+  // budget, the codesign stage at 250, 375, 500, 750 and 1000 FPS. Errors name the value
+  // and what is allowed.
   static StudyConfig for_scale(const std::string& scale);
 };
 nlohmann::json study_config_to_json(const StudyConfig& c);

@@ -45,7 +45,10 @@ struct LoadedCheckpoint {
 };
 
 // Errors name the file when it is missing, unreadable or not a spacequant checkpoint.
-LoadedCheckpoint load_checkpoint(const std::string& path);
+// input_h, input_w > 0: the model is built for that input size instead of the one it was
+// trained at (its weights do not depend on it: convolutions, global pooling, the heads),
+// e.g. to export a design for a deployment size.
+LoadedCheckpoint load_checkpoint(const std::string& path, int input_h = 0, int input_w = 0);
 CheckpointMeta read_checkpoint_meta(const std::string& path);
 // Restores the SGD state saved with the checkpoint (error if none was saved) and the RNG.
 void load_optimizer_state(const std::string& path, torch::optim::Optimizer& optimizer);

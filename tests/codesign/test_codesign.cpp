@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <filesystem>
 #include <set>
 #include <thread>
 
@@ -37,7 +38,7 @@ std::string codesign_args(const std::string& out, int epochs = 1) {
          " --rates 250,4000 --board ultra96 --allocation-budget 0.6 --random 1 --seeds 1 --data " + tiny_dataset() +
          " --init " + tiny_float_checkpoint() + " --epochs " + std::to_string(epochs) +
          " --milestones 0.9 --calib-steps 1 --threads 1 --workers 1 --report-split holdout"
-         " --holdout-fraction 0.2 --bootstrap 300";
+         " --holdout-fraction 0.2 --bootstrap 300 --measure-frames 0 --no-synth";
 }
 
 }  // namespace
@@ -107,8 +108,64 @@ TEST(Codesign, TwoRateFrontierWithItsFiguresAndFitsByHand) {
   ASSERT_FALSE(png.empty());
   EXPECT_GT(png.cols, 400);
   // Every map is on disk; identical maps trained once.
-  for (const auto& d : f["designs"])
-    if (d["role"] != "reference") EXPECT_TRUE(sq::file_exists(out + "/" + d["config"].get<std::string>())) << d["map"];
+  for (const auto& d : f["designs"]) {
+    if (d["role"] != "reference") {
+      EXPECT_TRUE(sq::file_exists(out + "/" + d["config"].get<std::string>())) << d["map"];
+    }
+  }
+}
+
+// The chosen design measured, at a deployment size other than the training's (48x64):
+// exported for it, simulated bit-exactly by Verilator, synthesized by Yosys.
+TEST(Codesign, TheChosenDesignIsExportedSimulatedAndSynthesizedAtTheDeploySize) {
+  const std::string out = fresh_dir("sq_codesign_measure");
+  // Yosys on two units (a sliding window, an MVAU and a VVAU): the whole tiny design is
+  // 200 blocks, 11 minutes of Yosys, too long for the suite.
+  const std::string kTwoUnits = " --synth-units features.0.0,features.1.conv.0.0";
+  std::string args = codesign_args(out);
+  args = args.substr(0, args.find(" --measure-frames"));
+  args.replace(args.find("--rates 250,4000"), 16, "--rates 250");
+  const auto r = run_cli(args + " --no-uniform --random 0 --deploy-size 64x80 --measure-frames 2 --synth-timeout 120" + kTwoUnits);
+  ASSERT_EQ(r.rc, 0) << r.output;
+  const nlohmann::json f = sq::read_json_file(out + "/frontier.json");
+  // Each design folded at the deployment size: the folding by hand at 64x80 agrees, and
+  // differs from the folding at the training's size.
+  const auto& alloc = f["designs"][1];
+  ASSERT_EQ(alloc["role"], "alloc");
+  const sq::FoldingPlan at_deploy = sq::fold_checkpoint(alloc["design"]["from"], 250, 187.5, "ultra96", 0.85, 64, 80);
+  const sq::FoldingPlan at_training = sq::fold_checkpoint(alloc["design"]["from"], 250, 187.5, "ultra96");
+  EXPECT_DOUBLE_EQ(at_deploy.total.lut, alloc["design"]["resources"]["lut"].get<double>());
+  EXPECT_NE(at_deploy.total.lut, at_training.total.lut);
+  EXPECT_NE(sq::read_text_file(out + "/frontier.md").find("for 64x80 input"), std::string::npos);
+  // One seed: every verdict inconclusive, no answer, so the reference's design is measured.
+  EXPECT_EQ(f["answer"]["highest_fps"].get<double>(), 0.0);
+  const nlohmann::json& m = f["chosen"];
+  EXPECT_EQ(m["map"], "reference");
+  const nlohmann::json e = sq::read_json_file(out + "/chosen/export/export.json");
+  EXPECT_EQ(e["image_size"], nlohmann::json::array({64, 80}));
+  EXPECT_EQ(e["checkpoint"], out + "/compare/runs/reference/seed1/best.pt");
+  // rtlsim: both frames, every code equal to the integer engine's.
+  ASSERT_FALSE(m["rtlsim"].contains("error")) << m["rtlsim"];
+  EXPECT_TRUE(m["rtlsim"]["bit_exact"].get<bool>());
+  EXPECT_EQ(m["rtlsim"]["frames"], 2);
+  EXPECT_EQ(m["rtlsim"]["mismatches"], 0);
+  EXPECT_GT(m["rtlsim"]["codes"].get<int64_t>(), 100);
+  EXPECT_GT(m["rtlsim"]["fps"].get<double>(), 0.0);
+  // synth-rtl: the two units' blocks mapped, the totals as shares of the Ultra96.
+  ASSERT_FALSE(m["synthesis"].contains("error")) << m["synthesis"];
+  EXPECT_EQ(m["synthesis"]["timed_out"], 0);
+  EXPECT_EQ(m["synthesis"]["blocks"], 4);  // each unit's sliding window and its MVAU / VVAU
+  const double lut = m["synthesis"]["lut"].get<double>();
+  EXPECT_GT(lut, 100.0);
+  EXPECT_DOUBLE_EQ(m["synthesis"]["utilization"]["lut"].get<double>(), lut / sq::board_by_name("ultra96").capacity.lut);
+  EXPECT_TRUE(sq::file_exists(out + "/chosen/export/rtl/synthesis.md"));
+  EXPECT_NE(sq::read_text_file(out + "/frontier.md").find("## The chosen design measured"), std::string::npos);
+  // --resume exports nothing again (Verilator's build and Yosys's cache stand).
+  const auto stamp = std::filesystem::last_write_time(out + "/chosen/export/export.json");
+  const auto again = run_cli(args + " --no-uniform --random 0 --deploy-size 64x80 --measure-frames 2 --synth-timeout 120 --resume" + kTwoUnits);
+  ASSERT_EQ(again.rc, 0) << again.output;
+  EXPECT_EQ(std::filesystem::last_write_time(out + "/chosen/export/export.json"), stamp);
+  EXPECT_EQ(sq::read_json_file(out + "/frontier.json")["chosen"]["synthesis"]["lut"].get<double>(), lut);
 }
 
 TEST(Codesign, KilledRunResumesToTheSameFrontier) {

@@ -17,6 +17,7 @@
 #include "study/report.h"
 #include "study/study.h"
 #include "train/checkpoint.h"
+#include "sensitivity/method_choice.h"
 #include "support/doc_examples.h"
 #include "support/test_support.h"
 
@@ -29,7 +30,7 @@ using namespace sq::test;
 const char* kTiny =
     " --image-size 32x32 --width-mult 0.35 --ori-bins 4 --batch 8 --float-epochs 2 --qat-epochs 1 --sweep-epochs 1"
     " --sweep-layers 0,4 --ptq-images 8 --hessian-samples 4 --target-fps 5000 --rtlsim-images 2 --workers 1"
-    " --compare-seeds 2 --compare-random 1 --compare-epochs 1";
+    " --compare-seeds 2 --compare-random 1 --compare-epochs 1 --codesign-rates 5000 --deploy-size 48x48 --no-codesign-synth";
 
 std::string make_data(const std::string& root) {
   const auto r = run_cli("synth --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
@@ -75,7 +76,8 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
                         "allocated_seed2/best.pt", "allocated_fpga/best.pt", "allocated_fpga.json", "allocated.json", "allocation.json", "allocated_bit_width.json",
                         "sensitivity/results.csv", "eval.json", "csim.json", "rtlsim.json", "export/model.onnx",
                         "export/hls/top.cpp", "export/rtl/spacequant_top.v", "compare/b1/comparison.json",
-                        "compare/b0.7/comparison.json", "compare/pareto_kbits.png", "compare/pareto.md", "report.md"})
+                        "compare/b0.7/comparison.json", "compare/pareto_kbits.png", "compare/pareto.md",
+                        "codesign/frontier.json", "codesign/frontier.png", "codesign/chosen/rtlsim.json", "report.md"})
     EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
   // The qat sweep measured the two layers asked for and its two baselines; ptq every
@@ -118,6 +120,19 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
   for (const char* k : {"esa_score", "e_q_deg", "e_t_m", "count"})
     EXPECT_EQ(rtlsim["metrics"][k], rtlsim["reference_metrics"][k]) << k;
   EXPECT_GT(rtlsim["metrics"]["esa_score"].get<double>(), 0);
+  // The allocation read the method the sweep's evidence ranks best, and says why.
+  const auto allocation = read(out + "/allocation.json");
+  const sq::MethodChoice choice = sq::choose_allocation_method(sq::read_sweep_results(out + "/sensitivity"), table);
+  EXPECT_EQ(allocation["method"], choice.method);
+  EXPECT_EQ(allocation["method_reason"], choice.reason);
+  // The codesign stage: the frontier at the deployment size, read with the same method;
+  // its chosen design simulated bit-exactly on the study's rtlsim frames.
+  const auto frontier = read(out + "/codesign/frontier.json");
+  EXPECT_EQ(frontier["allocation_method"]["method"], allocation["method"]);
+  EXPECT_EQ(frontier["config"]["deploy_size"], nlohmann::json::array({48, 48}));
+  EXPECT_TRUE(frontier["chosen"]["rtlsim"]["bit_exact"].get<bool>()) << frontier["chosen"].dump(1);
+  EXPECT_EQ(frontier["chosen"]["rtlsim"]["frames"], 2);
+  EXPECT_FALSE(frontier["chosen"].contains("synthesis"));
   std::stringstream report;
   report << std::ifstream(out + "/report.md").rdbuf();
   for (const char* s : {"Table I", "Int8 QAT", "allocated, csim (HLS C++)", "equals the allocated mixed row",
@@ -127,7 +142,8 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
                         "Sensitivity methods", "Rank agreement", "Allocation against the paper map",
                         "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18",
                         "Does the allocation beat maps of equal cost?", "0.7 of the paper map's weight memory",
-                        "against random_1 **", "against paper **", "compare/pareto_kbits.png"})
+                        "against random_1 **", "against paper **", "compare/pareto_kbits.png",
+                        "How fast at the paper map's accuracy? (codesign)", "codesign/frontier.png", "(chosen: "})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
   // A second resume has nothing left to do.
@@ -176,7 +192,9 @@ TEST(Study, BadInputIsNamed) {
            {"--compare-budgets 1.0,x", "'x' is not a number"},
            {"--compare-budgets 1.5", "1.5 is not a fraction"},
            {"--compare-seeds 0", "--compare-seeds 0"},
-           {"--allocation-method hessian-int8", "'hessian-int8': allowed: qat, ptq, hessian"}}) {
+           {"--allocation-method hessian-int8", "'hessian-int8': allowed: auto, qat, ptq, hessian"},
+           {"--codesign-rates 500,250", "250: allowed: frame rates above 0, rising"},
+           {"--deploy-size 0x48", "0x48"}}) {
     r = run_cli("study --data " + root + " --out " + root + "/y " + args);
     EXPECT_NE(r.rc, 0) << args;
     EXPECT_NE(r.output.find(named), std::string::npos) << args << "\n" << r.output;
