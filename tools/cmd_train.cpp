@@ -2,6 +2,7 @@
 
 #include "cli_common.h"
 #include "commands.h"
+#include "train/checkpoint.h"
 #include "data/preprocess.h"
 #include "train/distributed.h"
 #include "train/trainer.h"
@@ -30,9 +31,9 @@ int train(int argc, char** argv) {
     ("milestones", "MultiStepLR milestones: fractions of the epochs (<1) or epoch numbers",
      cxxopts::value<std::string>()->default_value("0.5,0.75"))
     ("gamma", "MultiStepLR factor", cxxopts::value<double>()->default_value("0.1"))
-    ("image-size", "network input HxW", cxxopts::value<std::string>()->default_value("240x240"))
-    ("ori-bins", "orientation bins per axis N (N^3 outputs)", cxxopts::value<int>()->default_value("16"))
-    ("width-mult", "MobileNetV2 width multiplier", cxxopts::value<double>()->default_value("1.0"))
+    ("image-size", "network input HxW (with --init: the init's)", cxxopts::value<std::string>()->default_value("240x240"))
+    ("ori-bins", "orientation bins per axis N (N^3 outputs; with --init: the init's)", cxxopts::value<int>()->default_value("16"))
+    ("width-mult", "MobileNetV2 width multiplier (with --init: the init's)", cxxopts::value<double>()->default_value("1.0"))
     ("dropout", "dropout before the orientation head", cxxopts::value<double>()->default_value("0.2"))
     ("seed", "seed of split, init, shuffling and augmentation", cxxopts::value<uint64_t>()->default_value("1001"))
     ("split-seed", "the split's own seed (default: --seed), to repeat a run with another seed on one split",
@@ -75,6 +76,15 @@ int train(int argc, char** argv) {
   c.model.ori_bins = r["ori-bins"].as<int>();
   c.model.width_mult = r["width-mult"].as<double>();
   c.model.dropout = r["dropout"].as<double>();
+  // With --init the model flags not given are the init checkpoint's (a fine-tuning run
+  // keeps its model; the size may still be changed on purpose).
+  if (!c.init.empty() && !c.resume) {
+    const ModelConfig from = read_checkpoint_meta(c.init).model;
+    if (!r.count("image-size")) c.model.image_h = from.image_h, c.model.image_w = from.image_w;
+    if (!r.count("ori-bins")) c.model.ori_bins = from.ori_bins;
+    if (!r.count("width-mult")) c.model.width_mult = from.width_mult;
+    if (!r.count("dropout")) c.model.dropout = from.dropout;
+  }
   c.seed = r["seed"].as<uint64_t>();
   c.split_seed = r["split-seed"].as<uint64_t>();
   c.split_file = r["split"].as<std::string>();

@@ -170,6 +170,24 @@ TEST(Qat, CliUsesFineTuningDefaultsAndRejectsBadBits) {
   auto bad = sq::test::run_cli(args + " --force --bits w9a4");
   EXPECT_NE(bad.rc, 0);
   EXPECT_THAT(bad.output, ::testing::HasSubstr("weight_bits 9"));
+
+  // Without the model flags the run takes the init's model (48x64, width 0.25, 4 bins),
+  // not the flags' defaults (240x240, width 1.0, 16 bins); a size given on purpose wins.
+  const std::string bare = "train --data " + sq::test::tiny_dataset() + " --out " + out +
+                           " --batch 8 --threads 1 --calib-steps 1 --stop-after 1 --force --bits w4a4 --init " +
+                           float_run() + "/best.pt";
+  r = sq::test::run_cli(bare);
+  ASSERT_EQ(r.rc, 0) << r.output;
+  auto model = sq::read_checkpoint_meta(out + "/last.pt").model;
+  EXPECT_EQ(model.image_h, 48);
+  EXPECT_EQ(model.image_w, 64);
+  EXPECT_DOUBLE_EQ(model.width_mult, 0.25);
+  EXPECT_EQ(model.ori_bins, 4);
+  r = sq::test::run_cli(bare + " --image-size 32x48");
+  ASSERT_EQ(r.rc, 0) << r.output;
+  model = sq::read_checkpoint_meta(out + "/last.pt").model;
+  EXPECT_EQ(model.image_h, 32);
+  EXPECT_EQ(model.ori_bins, 4);
 }
 
 // Quantizer health: a healthy QAT model passes; one whose block-1 shared quantizer is
