@@ -27,7 +27,7 @@ SQ=${BUILD_DIR:-build}/spacequant
 mkdir -p "$OUT"
 start=$(date +%s)
 echo "== 1/4 render $COUNT training + $((COUNT / 10)) test images (approach scenario: 4-12 m, attitude within 60 deg)"
-"$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
+"$SQ" render --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
   --distance 4,12 --orientation-spread 60 --seed 7 --force
 echo "== 2/4 the study (--scale $SCALE): float, int8, sensitivity, allocate, paper, allocated (2 seeds each), eval, export, csim, rtlsim, compare"
 "$SQ" study --data "$OUT/data" --out "$OUT/study" --scale "$SCALE" --ori-bins 8 --threads "$THREADS" --force

@@ -37,7 +37,7 @@ RANDOM=$SEED
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 DATA=$OUT/data
-[ -f "$DATA/train.json" ] || "$BIN" synth --out "$DATA" --count 40 --test-count 4 --size 160x100 --seed 5 \
+[ -f "$DATA/train.json" ] || "$BIN" render --out "$DATA" --count 40 --test-count 4 --size 160x100 --seed 5 \
   --distance 4,10 --orientation-spread 60 > /dev/null 2>&1
 MODEL="--width-mult 0.25 --ori-bins 4 --image-size 48x64 --threads 1 --workers 1"
 

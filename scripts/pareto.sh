@@ -31,7 +31,7 @@ start=$(date +%s)
 
 if [ ! -f "$OUT/data/train.json" ]; then
   echo "== render $COUNT training + $((COUNT / 10)) test images (the demo's scenario)"
-  "$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
+  "$SQ" render --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 480x300 \
     --distance 4,12 --orientation-spread 60 --seed 7 --force
 fi
 if [ ! -f "$OUT/float/best.pt" ] || [ "$(wc -l < "$OUT/float/metrics.csv")" -le "$FLOAT_EPOCHS" ]; then

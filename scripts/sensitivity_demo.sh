@@ -26,7 +26,7 @@ mkdir -p "$OUT"
 start=$(date +%s)
 stamp() { echo "   ($(( $(date +%s) - start )) s so far)"; }
 echo "== 1/6 render $COUNT training images"
-"$SQ" synth --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 320x200 \
+"$SQ" render --out "$OUT/data" --count "$COUNT" --test-count $((COUNT / 10)) --size 320x200 \
   --distance 4,12 --orientation-spread 60 --seed 11 --force
 echo "== 2/6 Float32 model: $EPOCHS epochs at $IMAGE_SIZE"
 "$SQ" train --data "$OUT/data" --out "$OUT/float" --epochs "$EPOCHS" --image-size "$IMAGE_SIZE" --ori-bins 8 \

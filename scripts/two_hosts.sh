@@ -71,7 +71,7 @@ demo() {
   work="$(mktemp -d)"  # global: the EXIT trap removes it
   trap 'down; rm -rf "$work"' EXIT
   up
-  "$bin" synth --out "$work/data" --count 24 --size 128x80 --seed 3 >/dev/null
+  "$bin" render --out "$work/data" --count 24 --size 128x80 --seed 3 >/dev/null
   local args=(train --data "$work/data" --out "$work/run" --width-mult 0.25 --ori-bins 4 --image-size 48x64
               --batch 4 --epochs 2 --no-augment --threads 1 --workers 1 --dist-timeout 60)
   local env_common="WORLD_SIZE=2 LOCAL_RANK=0 LOCAL_WORLD_SIZE=1 MASTER_ADDR=10.231.0.1 MASTER_PORT=29500"

@@ -5,7 +5,7 @@
 namespace sq::cli {
 
 // argv[0] is the sub-command name. Return the process exit status.
-int synth(int argc, char** argv);
+int render(int argc, char** argv);
 int info(int argc, char** argv);
 int import_weights(int argc, char** argv);
 int train(int argc, char** argv);

@@ -21,7 +21,7 @@ struct Command {
 };
 
 const Command kCommands[] = {
-    {"synth", sq::cli::synth, "render a synthetic SPEED-layout dataset"},
+    {"render", sq::cli::render, "render a synthetic SPEED-layout dataset (alias: synth)"},
     {"info", sq::cli::info, "print the layer table"},
     {"import", sq::cli::import_weights, "convert a PyTorch state dict into a checkpoint"},
     {"train", sq::cli::train, "train Mobile-URSONet (Float32, or QAT with --bits)"},
@@ -64,6 +64,8 @@ int main(int argc, char** argv) {
     std::printf("spacequant: libtorch %s, allocator %s\n", TORCH_VERSION, sq::active_allocator().c_str());
     return 0;
   }
+  // The dataset renderer's old name ("synth" now means logic synthesis only).
+  if (!std::strcmp(argv[1], "synth")) argv[1] = const_cast<char*>("render");
   for (const auto& c : kCommands) {
     if (std::strcmp(argv[1], c.name) != 0) continue;
     try {

@@ -379,6 +379,7 @@ TEST(HlsCsim, CliExportsAndSimulatesDatasetImages) {
     meta.model = c;
     sq::save_checkpoint(ckpt, m, meta);
   }
+  // "synth": the renderer's old name, still accepted.
   auto r = run_cli("synth --out " + root + "/data --count 6 --size 96x80 --seed 2");
   ASSERT_EQ(r.rc, 0) << r.output;
   // Without hls/ the error names what to export.

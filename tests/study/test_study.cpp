@@ -33,7 +33,7 @@ const char* kTiny =
     " --compare-seeds 2 --compare-random 1 --compare-epochs 1 --codesign-rates 5000 --deploy-size 48x48 --no-codesign-synth";
 
 std::string make_data(const std::string& root) {
-  const auto r = run_cli("synth --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
+  const auto r = run_cli("render --out " + root + "/data --count 24 --test-count 2 --size 64x48 --seed 4");
   EXPECT_EQ(r.rc, 0) << r.output;
   return root + "/data";
 }

@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <string>
 
-#include "data/synth.h"
+#include "data/render.h"
 #include "train/trainer.h"
 
 namespace sq::test {
@@ -17,7 +17,7 @@ inline std::string tiny_dataset() {
     namespace fs = std::filesystem;
     const std::string d = (fs::temp_directory_path() / ("sq_tiny_data_" + std::to_string(::getpid()))).string();
     fs::remove_all(d);
-    SynthOptions o;
+    RenderOptions o;
     o.out_dir = d;
     o.count = 40;
     o.test_count = 4;

@@ -1,4 +1,4 @@
-// spacequant synth: renders a synthetic SPEED-layout dataset (data/synth.h).
+// spacequant render (alias: synth): renders a synthetic SPEED-layout dataset (data/render.h).
 #include <cxxopts.hpp>
 #include <cstdio>
 #include <string>
@@ -6,7 +6,7 @@
 
 #include "cli_common.h"
 #include "commands.h"
-#include "data/synth.h"
+#include "data/render.h"
 #include "util/error.h"
 
 namespace sq::cli {
@@ -41,9 +41,9 @@ void parse_distance(const std::string& s, double& lo, double& hi) {
 
 }  // namespace
 
-int synth(int argc, char** argv) {
-  SynthOptions o;
-  cxxopts::Options options("spacequant synth",
+int render(int argc, char** argv) {
+  RenderOptions o;
+  cxxopts::Options options("spacequant render",
                            "Render a synthetic dataset in the SPEED layout: DIR/{train,test}.json, "
                            "DIR/images/{train,test}/*.jpg, DIR/camera.json");
   // clang-format off

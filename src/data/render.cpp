@@ -1,5 +1,5 @@
-// Scene sampling and dataset writing for `spacequant synth` (data/synth.h).
-#include "data/synth.h"
+// Scene sampling and dataset writing for `spacequant render` (data/render.h).
+#include "data/render.h"
 
 #include <atomic>
 #include <cmath>
@@ -63,7 +63,7 @@ std::string image_name(int number) {
   return buf;
 }
 
-nlohmann::json options_to_json(const SynthOptions& o) {
+nlohmann::json options_to_json(const RenderOptions& o) {
   return {{"renderer", kRendererVersion},
           {"count", o.count},
           {"test_count", o.test_count},
@@ -79,7 +79,7 @@ nlohmann::json options_to_json(const SynthOptions& o) {
 
 }  // namespace
 
-void validate(const SynthOptions& o) {
+void validate(const RenderOptions& o) {
   SQ_CHECK(!o.out_dir.empty(), "--out DIR is required");
   SQ_CHECK(o.count >= 1, "--count " << o.count << " must be >= 1");
   SQ_CHECK(o.test_count >= -1, "--test-count " << o.test_count << " must be >= 0");
@@ -103,15 +103,15 @@ void validate(const SynthOptions& o) {
   SQ_CHECK(o.threads >= 0, "--threads " << o.threads << " must be >= 0 (0 = all cores)");
 }
 
-uint64_t synth_image_seed(uint64_t seed, SynthSplit split, int index) {
+uint64_t render_image_seed(uint64_t seed, RenderSplit split, int index) {
   uint64_t h = splitmix64(seed);
   h = splitmix64(h ^ (static_cast<uint64_t>(split) + 1) * 0xd1b54a32d192ed03ULL);
   return splitmix64(h ^ (static_cast<uint64_t>(index) + 1) * 0xaef17502108ef2d9ULL);
 }
 
-SynthScene sample_scene(const SynthOptions& o, const Camera& cam, SynthSplit split, int index) {
-  Rng rng(synth_image_seed(o.seed, split, index));
-  SynthScene s;
+RenderScene sample_scene(const RenderOptions& o, const Camera& cam, RenderSplit split, int index) {
+  Rng rng(render_image_seed(o.seed, split, index));
+  RenderScene s;
   s.pose.q = sample_orientation(rng, o.orientation_spread_deg * M_PI / 180.0, o.nominal);
   // Distance along a ray through a random pixel; the margin keeps the projected centre
   // at least one projected model radius (5%..45% of the image) from the border, so the
@@ -135,8 +135,8 @@ SynthScene sample_scene(const SynthOptions& o, const Camera& cam, SynthSplit spl
   return s;
 }
 
-void render_dataset(const SynthOptions& opts) {
-  SynthOptions o = opts;
+void render_dataset(const RenderOptions& opts) {
+  RenderOptions o = opts;
   validate(o);
   if (o.test_count < 0) o.test_count = o.count / 10;
   const Camera cam = Camera::speed().resized(o.width, o.height);
@@ -152,13 +152,13 @@ void render_dataset(const SynthOptions& opts) {
   write_json_atomic(join_path(o.out_dir, "camera.json"), camera_to_json(cam));
 
   struct Job {
-    SynthSplit split;
+    RenderSplit split;
     int index;    // within the split
     int number;   // in the file name, unique across splits
   };
   std::vector<Job> jobs;
-  for (int i = 0; i < o.count; ++i) jobs.push_back({SynthSplit::Train, i, i + 1});
-  for (int i = 0; i < o.test_count; ++i) jobs.push_back({SynthSplit::Test, i, o.count + i + 1});
+  for (int i = 0; i < o.count; ++i) jobs.push_back({RenderSplit::Train, i, i + 1});
+  for (int i = 0; i < o.test_count; ++i) jobs.push_back({RenderSplit::Test, i, o.count + i + 1});
   std::vector<Sample> train(o.count), test(o.test_count);
 
   const std::vector<int> jpeg = {cv::IMWRITE_JPEG_QUALITY, o.jpeg_quality};
@@ -172,13 +172,13 @@ void render_dataset(const SynthOptions& opts) {
     try {
       for (size_t k; !failed && (k = next++) < jobs.size();) {
         const Job& job = jobs[k];
-        const SynthScene scene = sample_scene(o, cam, job.split, job.index);
+        const RenderScene scene = sample_scene(o, cam, job.split, job.index);
         const cv::Mat img = render_image(cam, scene);
         std::vector<uchar> bytes;
         SQ_CHECK(cv::imencode(".jpg", img, bytes, jpeg), "JPEG encoding failed");
-        Sample& s = job.split == SynthSplit::Train ? train[job.index] : test[job.index];
+        Sample& s = job.split == RenderSplit::Train ? train[job.index] : test[job.index];
         s.filename = image_name(job.number);
-        s.image_path = join_path(job.split == SynthSplit::Train ? train_dir : test_dir, s.filename);
+        s.image_path = join_path(job.split == RenderSplit::Train ? train_dir : test_dir, s.filename);
         s.pose = scene.pose;
         s.has_label = true;
         write_file_atomic(s.image_path, std::string(bytes.begin(), bytes.end()));

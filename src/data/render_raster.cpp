@@ -15,7 +15,7 @@
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
-#include "data/synth.h"
+#include "data/render.h"
 #include "util/error.h"
 #include "util/random.h"
 
@@ -119,7 +119,7 @@ void add_sensor_noise(cv::Mat1f& img, double sigma, uint64_t seed) {
 
 }  // namespace
 
-cv::Mat render_image(const Camera& cam, const SynthScene& scene, cv::Mat* mask) {
+cv::Mat render_image(const Camera& cam, const RenderScene& scene, cv::Mat* mask) {
   const SpacecraftMesh& mesh = spacecraft_mesh();
   const int W = cam.width, H = cam.height;
   SQ_CHECK(W > 0 && H > 0, "render_image: camera size " << W << "x" << H << " must be positive");

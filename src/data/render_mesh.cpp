@@ -9,7 +9,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 
-#include "data/synth.h"
+#include "data/render.h"
 
 namespace sq {
 namespace {

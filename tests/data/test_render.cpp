@@ -1,4 +1,4 @@
-// Tests of data/synth.h and `spacequant synth`.
+// Tests of data/render.h and `spacequant render`.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -14,7 +14,7 @@
 #include "data/camera.h"
 #include "data/dataset.h"
 #include "data/pose.h"
-#include "data/synth.h"
+#include "data/render.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -29,8 +29,8 @@ std::string temp_dir(const std::string& name) {
   return p.string();
 }
 
-sq::SynthOptions small_options(const std::string& out) {
-  sq::SynthOptions o;
+sq::RenderOptions small_options(const std::string& out) {
+  sq::RenderOptions o;
   o.out_dir = out;
   o.count = 6;
   o.test_count = 3;
@@ -58,7 +58,7 @@ struct CliResult {
 
 CliResult run_cli(const std::string& args) {
   const std::string err_path = temp_dir("cli_stderr") + ".txt";
-  const std::string cmd = std::string(SPACEQUANT_CLI_PATH) + " synth " + args + " >/dev/null 2>" + err_path;
+  const std::string cmd = std::string(SPACEQUANT_CLI_PATH) + " render " + args + " >/dev/null 2>" + err_path;
   const int rc = std::system(cmd.c_str());
   CliResult r{WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, sq::file_exists(err_path) ? sq::read_text_file(err_path) : ""};
   fs::remove(err_path);
@@ -102,7 +102,7 @@ TEST(SynthMesh, FewDozenFacesAroundTheOrigin) {
 TEST(SynthRender, NoSymmetryRotationsLookAlike) {
   // Half and quarter turns about the body axes must change the image.
   const sq::Camera cam = sq::Camera::speed().resized(320, 200);
-  sq::SynthScene s;
+  sq::RenderScene s;
   s.pose.q = sq::quat_from_euler_zyx(0.3, 0.4, 0.5);
   s.pose.t = {0, 0, 6};
   s.sun = Eigen::Vector3d(0.3, -0.4, -1).normalized();
@@ -112,7 +112,7 @@ TEST(SynthRender, NoSymmetryRotationsLookAlike) {
   ASSERT_GT(area, 500);
   for (const auto& axis : {Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY(), Eigen::Vector3d::UnitZ()}) {
     for (double angle : {M_PI, M_PI / 2}) {
-      sq::SynthScene r = s;
+      sq::RenderScene r = s;
       r.pose.q = s.pose.q * Eigen::Quaterniond(Eigen::AngleAxisd(angle, axis));
       const cv::Mat img = sq::render_image(cam, r);
       cv::Mat diff;
@@ -128,7 +128,7 @@ TEST(SynthRender, NearerPartHidesFartherOne) {
   // reaches from its corner towards the camera. Where the mast crosses the face, the
   // mast (nearer, lit at a grazing angle) must be drawn, not the bright face behind it.
   const sq::Camera cam = sq::Camera::speed().resized(320, 200);
-  sq::SynthScene s;
+  sq::RenderScene s;
   s.pose.t = {0, 0, 5};
   s.sun = {0, 0, -1};
   const cv::Mat img = sq::render_image(cam, s);
@@ -145,9 +145,9 @@ TEST(SynthRender, NearerPartHidesFartherOne) {
 
 TEST(SynthRender, DeterministicAndMaskMatchesImage) {
   const sq::Camera cam = sq::Camera::speed().resized(160, 100);
-  sq::SynthOptions o = small_options("");
+  sq::RenderOptions o = small_options("");
   o.background_prob = 1.0;
-  const sq::SynthScene s = sq::sample_scene(o, cam, sq::SynthSplit::Train, 3);
+  const sq::RenderScene s = sq::sample_scene(o, cam, sq::RenderSplit::Train, 3);
   EXPECT_TRUE(s.background);
   cv::Mat m1, m2;
   const cv::Mat a = sq::render_image(cam, s, &m1), b = sq::render_image(cam, s, &m2);
@@ -157,7 +157,7 @@ TEST(SynthRender, DeterministicAndMaskMatchesImage) {
   EXPECT_EQ(cv::countNonZero(a != b), 0);
   EXPECT_EQ(cv::countNonZero(m1 != m2), 0);
   // Background and noise do not change the mask.
-  sq::SynthScene plain = s;
+  sq::RenderScene plain = s;
   plain.background = false;
   plain.noise_sigma = 0;
   cv::Mat m3;
@@ -167,21 +167,21 @@ TEST(SynthRender, DeterministicAndMaskMatchesImage) {
   // Without background or noise, exactly the covered pixels are non-black (ambient > 0).
   EXPECT_EQ(cv::countNonZero((c > 0) != (m3 > 0)), 0);
   // Different images of a split differ.
-  const sq::SynthScene s4 = sq::sample_scene(o, cam, sq::SynthSplit::Train, 4);
-  const sq::SynthScene t3 = sq::sample_scene(o, cam, sq::SynthSplit::Test, 3);
+  const sq::RenderScene s4 = sq::sample_scene(o, cam, sq::RenderSplit::Train, 4);
+  const sq::RenderScene t3 = sq::sample_scene(o, cam, sq::RenderSplit::Test, 3);
   EXPECT_NE(s.pose.t, s4.pose.t);
   EXPECT_NE(s.pose.t, t3.pose.t);
 }
 
 TEST(SynthRender, ProjectedVerticesLandOnTheMask) {
   const sq::Camera cam = sq::Camera::speed().resized(160, 100);
-  sq::SynthOptions o = small_options("");
+  sq::RenderOptions o = small_options("");
   o.min_distance = 3;
   o.max_distance = 10;
   double sum = 0;
   const int n = 40;
   for (int i = 0; i < n; ++i) {
-    sq::SynthScene s = sq::sample_scene(o, cam, sq::SynthSplit::Train, i);
+    sq::RenderScene s = sq::sample_scene(o, cam, sq::RenderSplit::Train, i);
     s.background = false;
     s.noise_sigma = 0;
     cv::Mat mask;
@@ -196,7 +196,7 @@ TEST(SynthRender, ProjectedVerticesLandOnTheMask) {
   // The check can fail: with the inverse rotation, vertices miss the rendered shape.
   double wrong = 0;
   for (int i = 0; i < n; ++i) {
-    sq::SynthScene s = sq::sample_scene(o, cam, sq::SynthSplit::Train, i);
+    sq::RenderScene s = sq::sample_scene(o, cam, sq::RenderSplit::Train, i);
     cv::Mat mask;
     sq::render_image(cam, s, &mask);
     sq::Pose p = s.pose;
@@ -213,11 +213,11 @@ TEST(SynthRender, SilhouetteMatchesAnIndependentPolygonFill) {
   // convention error or a wrong pose convention fails this.
   const sq::Camera cam = sq::Camera::speed().resized(320, 200);
   const auto& mesh = sq::spacecraft_mesh();
-  sq::SynthOptions o = small_options("");
+  sq::RenderOptions o = small_options("");
   o.min_distance = 3;
   o.max_distance = 8;
   for (int i = 0; i < 10; ++i) {
-    const sq::SynthScene s = sq::sample_scene(o, cam, sq::SynthSplit::Test, i);
+    const sq::RenderScene s = sq::sample_scene(o, cam, sq::RenderSplit::Test, i);
     cv::Mat mask;
     sq::render_image(cam, s, &mask);
     constexpr int k = 8;
@@ -243,16 +243,16 @@ TEST(SynthRender, SilhouetteMatchesAnIndependentPolygonFill) {
   }
 }
 
-TEST(SynthScene, LabelsInsideTheRequestedRanges) {
+TEST(RenderScene, LabelsInsideTheRequestedRanges) {
   const sq::Camera cam = sq::Camera::speed().resized(480, 300);
-  sq::SynthOptions o = small_options("");
+  sq::RenderOptions o = small_options("");
   o.min_distance = 4;
   o.max_distance = 12;
   o.orientation_spread_deg = 60;
   o.nominal = sq::quat_from_euler_zyx(0.2, -0.3, 0.1);
   double max_angle = 0, dmin = 1e9, dmax = 0;
   for (int i = 0; i < 2000; ++i) {
-    const sq::SynthScene s = sq::sample_scene(o, cam, sq::SynthSplit::Train, i);
+    const sq::RenderScene s = sq::sample_scene(o, cam, sq::RenderSplit::Train, i);
     EXPECT_NEAR(s.pose.q.norm(), 1.0, 1e-12);
     EXPECT_GE(s.pose.q.w(), 0.0);
     EXPECT_GT(s.pose.t.z(), 0.0);
@@ -277,26 +277,26 @@ TEST(SynthScene, LabelsInsideTheRequestedRanges) {
   EXPECT_GT(dmax, 11.9);
 }
 
-TEST(SynthScene, PoseDoesNotDependOnImageSize) {
-  sq::SynthOptions o = small_options("");
+TEST(RenderScene, PoseDoesNotDependOnImageSize) {
+  sq::RenderOptions o = small_options("");
   const sq::Camera small = sq::Camera::speed().resized(160, 100), full = sq::Camera::speed();
   for (int i = 0; i < 50; ++i) {
-    const sq::SynthScene a = sq::sample_scene(o, small, sq::SynthSplit::Train, i);
-    const sq::SynthScene b = sq::sample_scene(o, full, sq::SynthSplit::Train, i);
+    const sq::RenderScene a = sq::sample_scene(o, small, sq::RenderSplit::Train, i);
+    const sq::RenderScene b = sq::sample_scene(o, full, sq::RenderSplit::Train, i);
     EXPECT_LT((a.pose.q.coeffs() - b.pose.q.coeffs()).norm(), 1e-12);
     EXPECT_LT((a.pose.t - b.pose.t).norm(), 1e-9);
   }
 }
 
-TEST(SynthScene, FullSpreadIsUniformOnSO3) {
+TEST(RenderScene, FullSpreadIsUniformOnSO3) {
   // Under the Haar measure the rotation angle has mean pi/2 + 2/pi and P(angle < 90 deg)
   // = (pi/2 - 1)/pi.
   const sq::Camera cam = sq::Camera::speed().resized(160, 100);
-  sq::SynthOptions o = small_options("");
+  sq::RenderOptions o = small_options("");
   const int n = 20000;
   double mean = 0, below = 0;
   for (int i = 0; i < n; ++i) {
-    const double a = sq::quat_angle(sq::sample_scene(o, cam, sq::SynthSplit::Test, i).pose.q,
+    const double a = sq::quat_angle(sq::sample_scene(o, cam, sq::RenderSplit::Test, i).pose.q,
                                     Eigen::Quaterniond::Identity());
     mean += a / n;
     below += (a < M_PI / 2) / static_cast<double>(n);
@@ -307,7 +307,7 @@ TEST(SynthScene, FullSpreadIsUniformOnSO3) {
 
 TEST(SynthDataset, SameSeedSameBytesAnyThreads) {
   const std::string a = temp_dir("det_a"), b = temp_dir("det_b"), c = temp_dir("det_c");
-  sq::SynthOptions o = small_options(a);
+  sq::RenderOptions o = small_options(a);
   o.background_prob = 0.5;
   o.threads = 1;
   sq::render_dataset(o);
@@ -331,7 +331,7 @@ TEST(SynthDataset, SameSeedSameBytesAnyThreads) {
 
 TEST(SynthDataset, WrittenLabelsAndCameraProjectOntoTheImages) {
   const std::string dir = temp_dir("labels");
-  sq::SynthOptions o = small_options(dir);
+  sq::RenderOptions o = small_options(dir);
   o.count = 12;
   o.test_count = 4;
   o.min_distance = 3;
@@ -364,7 +364,7 @@ TEST(SynthDataset, WrittenLabelsAndCameraProjectOntoTheImages) {
     ASSERT_EQ(img.cols, 160);
     ASSERT_EQ(img.rows, 100);
     // Re-rendering the label pose with the written camera gives a mask the model hits.
-    sq::SynthScene scene;
+    sq::RenderScene scene;
     scene.pose = s.pose;
     cv::Mat mask;
     sq::render_image(cam, scene, &mask);
@@ -390,7 +390,7 @@ TEST(SynthDataset, WrittenLabelsAndCameraProjectOntoTheImages) {
 
 TEST(SynthDataset, OpensAsASpeedDataset) {
   const std::string dir = temp_dir("open");
-  sq::SynthOptions o = small_options(dir);
+  sq::RenderOptions o = small_options(dir);
   o.test_count = -1;  // count / 10
   o.count = 20;
   sq::render_dataset(o);

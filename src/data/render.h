@@ -1,4 +1,5 @@
-// Synthetic SPEED-layout dataset (`spacequant synth`, docs/data.md).
+// Synthetic SPEED-layout dataset rendered (`spacequant render`, docs/data.md; "synth"
+// in this project means logic synthesis, export/rtl/synth.h).
 //
 // A Tango-like spacecraft (body box, one solar panel on a boom on +x, three antennas
 // of different lengths, a bright star-tracker block; 7 boxes, 42 faces, 84 triangles,
@@ -32,7 +33,7 @@
 
 namespace sq {
 
-struct SynthOptions {
+struct RenderOptions {
   std::string out_dir;                    // --out (required)
   int count = 0;                          // --count: training images (required, >= 1)
   int test_count = -1;                    // --test-count: test images; -1 = count / 10
@@ -56,10 +57,10 @@ struct SynthOptions {
 };
 
 // Throws sq::Error naming the CLI flag and the allowed range for the first bad option.
-void validate(const SynthOptions& o);
+void validate(const RenderOptions& o);
 
 // Everything that varies between images; render_image is a pure function of it.
-struct SynthScene {
+struct RenderScene {
   Pose pose;                                    // body -> camera (the label)
   Eigen::Vector3d sun = Eigen::Vector3d(0, 0, -1);  // unit, camera frame, towards the sun
   double ambient = 0.06;                        // fraction of light reaching unlit faces
@@ -70,10 +71,10 @@ struct SynthScene {
 };
 
 // Split ids used in the per-image seed.
-enum class SynthSplit : uint64_t { Train = 0, Test = 1 };
+enum class RenderSplit : uint64_t { Train = 0, Test = 1 };
 
 // The per-image generator seed for (seed, split, index).
-uint64_t synth_image_seed(uint64_t seed, SynthSplit split, int index);
+uint64_t render_image_seed(uint64_t seed, RenderSplit split, int index);
 
 // Draws image `index`'s scene from its own seed: attitude (see orientation_spread_deg),
 // distance uniform in [MIN, MAX] along the ray through a uniformly drawn pixel that keeps
@@ -81,15 +82,15 @@ uint64_t synth_image_seed(uint64_t seed, SynthSplit split, int index);
 // size) from the border, sun direction uniform on the sphere with z <= 0.3 (mostly from
 // behind the camera), ambient 0.04..0.10, exposure 0.9..1.4, background with
 // probability background_prob. The attitude and position do not depend on --size.
-SynthScene sample_scene(const SynthOptions& o, const Camera& cam, SynthSplit split, int index);
+RenderScene sample_scene(const RenderOptions& o, const Camera& cam, RenderSplit split, int index);
 
 // Renders a grayscale CV_8UC1 image of cam.width x cam.height. `mask`, when given,
 // receives CV_8UC1 spacecraft coverage (0..255; > 0 where any of the pixel's 2x2
 // subsamples hits the spacecraft), independent of background and noise.
-cv::Mat render_image(const Camera& cam, const SynthScene& scene, cv::Mat* mask = nullptr);
+cv::Mat render_image(const Camera& cam, const RenderScene& scene, cv::Mat* mask = nullptr);
 
 // Renders the whole dataset described by `o` (validated first).
-void render_dataset(const SynthOptions& o);
+void render_dataset(const RenderOptions& o);
 
 // The spacecraft model, body frame, metres.
 struct SpacecraftMesh {
