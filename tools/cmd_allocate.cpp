@@ -36,7 +36,8 @@ int allocate(int argc, char** argv) {
     ("act-bits", "activation and shared quantizer bits", cxxopts::value<int>()->default_value("4"))
     ("act-candidates", "FPGA budget: activation bit widths to choose from (4..8), e.g. 4,5,6,8",
      cxxopts::value<std::string>()->default_value(""))
-    ("width-mult", "model width of the sweep", cxxopts::value<double>()->default_value("1.0"))
+    ("width-mult", "model width of the sweep (default: read from the sweep's parameter counts; given, it must agree)",
+     cxxopts::value<double>())
     ("format", "spacequant (bit-width config) or fpga-spacepose (that repository's bit_width.json)",
      cxxopts::value<std::string>()->default_value("spacequant"))
     ("allow-partial", "layers the sweep did not measure get the largest candidate (budget) or 3 bits (paper)")
@@ -60,14 +61,23 @@ int allocate(int argc, char** argv) {
   SQ_CHECK(policy == "paper" || policy == "budget", "--policy '" << policy << "': allowed: paper, budget");
   SQ_CHECK(format == "spacequant" || format == "fpga-spacepose", "--format '" << format << "': allowed: spacequant, fpga-spacepose");
   const SweepMethod method = parse_sweep_method(r["method"].as<std::string>());
-  ModelConfig mc;
-  mc.width_mult = r["width-mult"].as<double>();
-  const LayerTable table = LayerTable::build(mc);
   const std::string src = r["sensitivity"].as<std::string>();
   SQ_CHECK(file_exists(results_path(src)), "--sensitivity: '" << results_path(src) << "' does not exist");
   double noise = 0;
   const auto rows = read_sweep_results(src);
   SQ_CHECK(!rows.empty(), "--sensitivity: '" << results_path(src) << "' holds no sweep rows");
+  // The sweep's model; --width-mult only confirms it.
+  ModelConfig mc;
+  mc.width_mult = sweep_width_mult(rows, mc, results_path(src));
+  if (r.count("width-mult")) {
+    const double given = r["width-mult"].as<double>();
+    ModelConfig asked = mc;
+    asked.width_mult = given;
+    SQ_CHECK(LayerTable::build(asked).total_params() == LayerTable::build(mc).total_params(),
+             "--width-mult " << given << ": the sweep '" << results_path(src) << "' measured a model of width " << mc.width_mult);
+    mc.width_mult = given;
+  }
+  const LayerTable table = LayerTable::build(mc);
   const auto costs = layer_costs(rows, table, method, &noise);
   const auto missing = unmeasured_layers(costs);
   if (!missing.empty()) {

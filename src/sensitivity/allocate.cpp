@@ -81,6 +81,26 @@ std::vector<LayerCost> layer_costs(const std::vector<SweepRow>& rows, const Laye
   return costs;
 }
 
+double sweep_width_mult(const std::vector<SweepRow>& rows, const ModelConfig& model, const std::string& sweep) {
+  std::map<int, int64_t> measured;  // layer -> params
+  for (const auto& r : rows)
+    if (r.layer >= 0) measured[r.layer] = r.params;
+  SQ_CHECK(!measured.empty(), "'" << sweep << "' has no layer rows to read the model's width from");
+  std::vector<double> widths{1.0, 0.75, 0.5, 0.35, 0.25, 1.3, 1.4};
+  for (int k = 2; k <= 40; ++k) widths.push_back(0.05 * k);
+  for (double w : widths) {
+    ModelConfig m = model;
+    m.width_mult = w;
+    const LayerTable table = LayerTable::build(m);
+    bool same = true;
+    for (const auto& [layer, params] : measured)
+      same = same && layer < static_cast<int>(table.layers().size()) && table.layers()[layer].params == params;
+    if (same) return w;
+  }
+  SQ_FAIL("'" << sweep << "': no width multiplier gives the sweep's parameter counts (layer "
+              << measured.begin()->first << ": " << measured.begin()->second << " params); pass --width-mult");
+}
+
 double predicted_loss(const LayerCost& c, int bits) { return extrapolate(c.delta_at, bits); }
 double predicted_sigma(const LayerCost& c, int bits) { return extrapolate(c.sigma_at, bits); }
 double predicted_act_loss(const LayerCost& c, int bits) { return extrapolate(c.act_delta_at, bits); }

@@ -40,6 +40,13 @@ struct LayerCost {
 // `noise` (optional) receives the method's baseline spread (qat, ptq; 0 with one baseline).
 std::vector<LayerCost> layer_costs(const std::vector<SweepRow>& rows, const LayerTable& table,
                                    SweepMethod method = SweepMethod::Qat, double* noise = nullptr);
+// The width multiplier of the model a sweep measured, from its rows' parameter counts
+// (each layer row records its conv's): the first of the usual widths (1.0, 0.75, 0.5,
+// 0.35, 0.25, 1.3, 1.4), else of 0.05..2.0 in steps of 0.05, whose layer table has the
+// same count at every measured layer. `model` gives the rest (image size, bins). Errors
+// name the sweep and its first layer's count when no width matches.
+double sweep_width_mult(const std::vector<SweepRow>& rows, const ModelConfig& model, const std::string& sweep);
+
 double predicted_loss(const LayerCost& c, int bits);
 double predicted_sigma(const LayerCost& c, int bits);
 double predicted_act_loss(const LayerCost& c, int bits);

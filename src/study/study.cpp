@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <set>
 
@@ -154,14 +155,6 @@ std::string compare_budget_tag(double fraction) {
   char b[32];
   std::snprintf(b, sizeof b, "b%.3g", fraction);
   return b;
-}
-
-const std::vector<std::string>& study_stages() {
-  static const std::vector<std::string> stages{"float",       "int8",      "sensitivity",     "allocate",
-                                               "paper",       "allocated", "paper_seed2",     "allocated_seed2",
-                                               "allocated_fpga", "allocated_fpga_seed2", "eval", "export", "csim",
-                                               "rtlsim", "compare", "codesign"};
-  return stages;
 }
 
 namespace {
@@ -592,20 +585,28 @@ void codesign_stage(const StudyConfig& c, const StudyPaths& p) {
   std::printf("study codesign: %s\n", f.at("answer").at("line").get<std::string>().c_str());
 }
 
-void run_stage(const std::string& stage, const StudyConfig& c, const StudyPaths& p) {
-  static const std::set<std::string> training{"float",       "int8",           "paper",
-                                               "allocated",   "paper_seed2",    "allocated_seed2",
-                                               "allocated_fpga", "allocated_fpga_seed2"};
-  if (training.count(stage)) return train_stage(c, p, stage);
-  if (stage == "sensitivity") return sensitivity_stage(c, p);
-  if (stage == "allocate") return allocate_stage(c, p);
-  if (stage == "eval") return eval_stage(c, p);
-  if (stage == "export") return export_stage(c, p);
-  if (stage == "csim") return csim_stage(c, p);
-  if (stage == "rtlsim") return rtlsim_stage(c, p);
-  if (stage == "compare") return compare_stage(c, p);
-  if (stage == "codesign") return codesign_stage(c, p);
-  SQ_FAIL("study: unknown stage '" << stage << "'");
+// The stages in order, each with what runs it: the one list of them.
+using StageFn = std::function<void(const StudyConfig&, const StudyPaths&)>;
+const std::vector<std::pair<std::string, StageFn>>& stage_table() {
+  static const std::vector<std::pair<std::string, StageFn>> stages = [] {
+    const auto training = [](const std::string& run) {
+      return std::pair<std::string, StageFn>{run, [run](const StudyConfig& c, const StudyPaths& p) { train_stage(c, p, run); }};
+    };
+    return std::vector<std::pair<std::string, StageFn>>{
+        training("float"),          training("int8"),
+        {"sensitivity", sensitivity_stage},
+        {"allocate", allocate_stage},
+        training("paper"),          training("allocated"),
+        training("paper_seed2"),    training("allocated_seed2"),
+        training("allocated_fpga"), training("allocated_fpga_seed2"),
+        {"eval", eval_stage},
+        {"export", export_stage},
+        {"csim", csim_stage},
+        {"rtlsim", rtlsim_stage},
+        {"compare", compare_stage},
+        {"codesign", codesign_stage}};
+  }();
+  return stages;
 }
 
 // What run_study refuses before it writes anything; errors name the flag and the value.
@@ -627,6 +628,15 @@ void check_study_config(const StudyConfig& c) {
 }
 
 }  // namespace
+
+const std::vector<std::string>& study_stages() {
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const auto& [name, run] : stage_table()) n.push_back(name);
+    return n;
+  }();
+  return names;
+}
 
 nlohmann::json read_study_state(const std::string& path) {
   nlohmann::json state = read_json_file(path);
@@ -674,7 +684,7 @@ StudyResult run_study(const StudyConfig& requested) {
     write_json_atomic(state_path, state);
   }
   StudyResult result;
-  for (const std::string& stage : study_stages()) {
+  for (const auto& [stage, run_stage] : stage_table()) {
     if (state["stages"].contains(stage)) {
       std::printf("study %s: done before (%.0f s), skipped\n", stage.c_str(), state["stages"][stage]["seconds"].get<double>());
       result.skipped.push_back(stage);
@@ -683,7 +693,7 @@ StudyResult run_study(const StudyConfig& requested) {
     std::printf("== study stage %s\n", stage.c_str());
     std::fflush(stdout);
     const auto t0 = std::chrono::steady_clock::now();
-    run_stage(stage, c, p);
+    run_stage(c, p);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     state["stages"][stage] = {{"seconds", seconds}};
     write_json_atomic(state_path, state);  // the stage counts as done only now

@@ -203,4 +203,13 @@ TEST(Sweep, ADivergingLayerIsRecordedAndTheSweepGoesOn) {
   r = run_cli("allocate --sensitivity " + out + " --out " + out + "/map.json --policy paper --width-mult 0.25");
   EXPECT_NE(r.rc, 0);
   EXPECT_THAT(r.output, ::testing::HasSubstr("(1 run(s) diverged: diverged.jsonl)"));
+  // The model's width is the sweep's (its rows' parameter counts): without --width-mult
+  // the same message, and a width that disagrees is named.
+  r = run_cli("allocate --sensitivity " + out + " --out " + out + "/map.json --policy paper");
+  EXPECT_THAT(r.output, ::testing::HasSubstr("(1 run(s) diverged: diverged.jsonl)"));
+  r = run_cli("allocate --sensitivity " + out + " --out " + out + "/map.json --policy paper --width-mult 1.0 --allow-partial");
+  EXPECT_NE(r.rc, 0);
+  EXPECT_THAT(r.output, ::testing::HasSubstr("measured a model of width 0.25"));
+  r = run_cli("allocate --sensitivity " + out + " --out " + out + "/map.json --policy paper --allow-partial");
+  EXPECT_EQ(r.rc, 0) << r.output;
 }
