@@ -140,8 +140,7 @@ ExportResult export_checkpoint(const ExportOptions& o) {
       formats.push_back("hls");
     }
   }
-  write_json_atomic(join_path(dir.path(), "export.json"),
-                    {{"checkpoint", o.checkpoint},
+  nlohmann::json record = {{"checkpoint", o.checkpoint},
                      {"bits", model_bits(*loaded.model).to_json()},
                      {"image_size", {loaded.meta.model.image_h, loaded.meta.model.image_w}},
                      {"formats", formats},
@@ -150,7 +149,14 @@ ExportResult export_checkpoint(const ExportOptions& o) {
                      {"files", result.files},
                      {"output", {{"value", result.graph.output},
                                  {"datatype", result.graph.value(result.graph.output).type.name()},
-                                 {"scale", result.graph.value(result.graph.output).scale}}}});
+                                 {"scale", result.graph.value(result.graph.output).scale}}}};
+  // The design's numbers for readers that need no Markdown (the study's report).
+  if (result.folding) record["folding"] = folding_summary_json(*result.folding);
+  if (result.fifos)
+    record["fifos"] = {{"count", result.fifos->fifos.size()},
+                       {"bits", result.fifos->total_bits},
+                       {"frame_interval", result.fifos->frame_interval}};
+  write_json_atomic(join_path(dir.path(), "export.json"), record);
   result.files.push_back("export.json");
   dir.commit();
   return result;

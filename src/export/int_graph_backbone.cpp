@@ -22,7 +22,6 @@ IntegerPath parse_integer_path(const std::string& name) {
   SQ_FAIL("integer engine path '" << name << "': allowed: fast, reference");
 }
 
-const char* integer_path_name(IntegerPath p) { return p == IntegerPath::Fast ? "fast" : "reference"; }
 
 IntGraphBackbone::IntGraphBackbone(MobileURSONetImpl& model, IntegerPath path)
     : IntGraphBackbone(streamline(build_export_graph(model)), path) {}

@@ -27,7 +27,6 @@ Engine parse_engine(const std::string& name);
 enum class IntegerPath { Fast, Reference };
 // "fast" | "reference"; errors name the value and what is allowed.
 IntegerPath parse_integer_path(const std::string& name);
-const char* integer_path_name(IntegerPath p);
 
 class IntGraphBackbone {
  public:

@@ -6,15 +6,6 @@
 
 namespace sq {
 
-const char* ecc_status_name(EccStatus s) {
-  switch (s) {
-    case EccStatus::Clean: return "clean";
-    case EccStatus::Corrected: return "corrected";
-    case EccStatus::Detected: return "detected";
-  }
-  return "?";
-}
-
 int secded_check_bits(int data_bits) {
   int r = 0;
   while ((1 << r) < data_bits + r + 1) ++r;

@@ -16,7 +16,6 @@
 namespace sq {
 
 enum class EccStatus { Clean, Corrected, Detected };
-const char* ecc_status_name(EccStatus s);
 
 // A codeword: the data bits and the check bits (bit r: the overall parity).
 struct EccWord {

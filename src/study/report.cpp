@@ -296,16 +296,18 @@ void bit_map(std::ostringstream& out, const std::string& dir, const nlohmann::js
 
 void folding(std::ostringstream& out, const std::string& dir) {
   out << "## Folding and resources (allocated model)\n\n";
-  const std::string path = join_path(dir, "export/hls/folding.md");
-  if (!file_exists(path)) {
+  const std::string path = join_path(dir, "export/export.json");
+  const nlohmann::json e = file_exists(path) ? read_json_file(path) : nlohmann::json::object();
+  if (!e.contains("folding")) {
     out << "(the export stage has not run yet)\n\n";
     return;
   }
-  // The totals; the per-unit table stays in the file.
-  std::istringstream md(read_text_file(path));
-  for (std::string line; std::getline(md, line);)
-    if (line.rfind("target", 0) == 0 || line.rfind("estimated on", 0) == 0 || line.rfind("FIFOs", 0) == 0)
-      out << "- " << line << "\n";
+  // The totals (export.json's folding summary); the per-unit table stays in folding.md.
+  std::istringstream totals(e.at("folding").at("text").get<std::string>());
+  for (std::string line; std::getline(totals, line);) out << "- " << line << "\n";
+  if (e.contains("fifos"))
+    out << "- FIFOs: " << e["fifos"]["count"].get<int64_t>() << ", " << e["fifos"]["bits"].get<int64_t>()
+        << " bits in all; simulated frame interval " << e["fifos"]["frame_interval"].get<int64_t>() << " cycles\n";
   out << "\nPer unit: `export/hls/folding.md`; folding by unit: `export/hls/folding.json`; HLS C++: "
          "`export/hls/top.cpp`.\n\n";
 }

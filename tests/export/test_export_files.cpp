@@ -375,6 +375,34 @@ TEST(ExportCli, WritesEveryFormatAndReportsDatatypes) {
     EXPECT_TRUE(fs::exists(out + "3/finn/" + f)) << f;
   }
   EXPECT_TRUE(fs::exists(out + "3/hls/run_hls.tcl"));
+  // export.json carries the folding's numbers: those of the folding done here, its text
+  // the totals folding.md shows.
+  const auto record = nlohmann::json::parse(std::ifstream(out + "3/export.json"));
+  const sq::FoldingPlan by_hand = sq::fold_checkpoint(ckpt, 2000, 187.5, "zcu104");
+  EXPECT_DOUBLE_EQ(record["folding"]["total"]["lut"].get<double>(), by_hand.total.lut);
+  EXPECT_DOUBLE_EQ(record["folding"]["total"]["bram18"].get<double>(), by_hand.total.bram18);
+  EXPECT_EQ(record["folding"]["fits"].get<bool>(), by_hand.fits);
+  EXPECT_EQ(record["folding"]["cycles_per_frame"].get<int64_t>(), by_hand.cycles_per_frame);
+  EXPECT_EQ(record["folding"]["text"].get<std::string>(), sq::folding_totals_text(by_hand));
+  EXPECT_NE(sq::read_text_file(out + "3/hls/folding.md").find(record["folding"]["text"].get<std::string>()), std::string::npos);
+  EXPECT_GT(record["fifos"]["count"].get<int64_t>(), 10);
+  // --deploy-size: the same weights for another input size; the graph is that size's.
+  fs::remove_all(out + "7");
+  const auto deployed = run_cli("export --checkpoint " + ckpt + " --out " + out + "7 --format int --deploy-size 64x96");
+  ASSERT_EQ(deployed.rc, 0) << deployed.output;
+  EXPECT_EQ(nlohmann::json::parse(std::ifstream(out + "7/export.json"))["image_size"], nlohmann::json::array({64, 96}));
+  const auto graph = nlohmann::json::parse(std::ifstream(out + "7/int/graph.json"));
+  int first_conv = 0;  // the stride-2 first conv's output: half the deployment size
+  for (const auto& v : graph["values"])
+    if (v["name"] == "features.0.0") {
+      EXPECT_EQ(v["shape"][1], 32);
+      EXPECT_EQ(v["shape"][2], 48);
+      ++first_conv;
+    }
+  EXPECT_EQ(first_conv, 1);
+  const auto misspelt = run_cli("export --checkpoint " + ckpt + " --out " + out + "8 --format int --deploy-size 64by96");
+  EXPECT_NE(misspelt.rc, 0);
+  EXPECT_NE(misspelt.output.find("64by96"), std::string::npos) << misspelt.output;
   fs::remove_all(out + "6");
   const auto over = run_cli("export --checkpoint " + ckpt + " --out " + out + "6 --format hls --max-utilization 1.5");
   EXPECT_EQ(over.rc, 1);

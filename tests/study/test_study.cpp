@@ -143,7 +143,7 @@ TEST(Study, TinyStudyKilledMidwayResumesAndReports) {
                         "Quantizer health", "`paper_seed2`: ", "equal LUT and BRAM18",
                         "Does the allocation beat maps of equal cost?", "0.7 of the paper map's weight memory",
                         "against random_1 **", "against paper **", "compare/pareto_kbits.png",
-                        "How fast at the paper map's accuracy? (codesign)", "codesign/frontier.png", "(chosen: "})
+                        "How fast at the paper map's accuracy? (codesign)", "- target 5000.0 FPS at 187.5 MHz", "- FIFOs: ", "codesign/frontier.png", "(chosen: "})
     EXPECT_NE(report.str().find(s), std::string::npos) << s << "\n" << report.str();
 
   // A second resume has nothing left to do.

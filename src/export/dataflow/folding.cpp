@@ -344,7 +344,6 @@ std::string folding_report(const FoldingPlan& p) {
                   fu.meets_budget ? "" : " (over)", fu.resources.lut, fu.resources.bram18, fu.resources.dsp);
     out << line;
   }
-  const Resources& c = p.board.capacity;
   // The totals by unit type, then the converters and FIFOs between the units.
   std::map<std::string, std::pair<int, Resources>> by_kind;
   for (const FoldedUnit& fu : p.units) {
@@ -363,8 +362,17 @@ std::string folding_report(const FoldingPlan& p) {
   std::snprintf(line, sizeof line, "| total | | %.0f | %.0f | %.0f | %.0f |\n", p.total.lut, p.total.bram18,
                 p.total.uram, p.total.dsp);
   out << line;
+  out << "\n" << folding_totals_text(p);
+  return out.str();
+}
+
+
+std::string folding_totals_text(const FoldingPlan& p) {
+  const Resources& c = p.board.capacity;
+  std::ostringstream out;
+  char line[1024];
   std::snprintf(line, sizeof line,
-                "\ntarget %.1f FPS at %.1f MHz: budget %lld cycles/frame; bottleneck %s, %lld cycles/frame = %.1f FPS "
+                "target %.1f FPS at %.1f MHz: budget %lld cycles/frame; bottleneck %s, %lld cycles/frame = %.1f FPS "
                 "(%s)\nestimated on %s: LUT %.0f (%.1f%%), BRAM18 %.0f (%.1f%%), URAM %.0f (%.1f%%), DSP %.0f (%.1f%%); "
                 "largest %s at %.1f%% of the %.0f%% limit: %s\n",
                 p.target_fps, p.clock_mhz, static_cast<long long>(p.budget_cycles), p.bottleneck.c_str(),
@@ -386,6 +394,21 @@ std::string folding_report(const FoldingPlan& p) {
     out << line;
   }
   return out.str();
+}
+
+nlohmann::json folding_summary_json(const FoldingPlan& p) {
+  const auto resources = [](const Resources& r) {
+    return nlohmann::json{{"lut", r.lut}, {"bram18", r.bram18}, {"uram", r.uram}, {"dsp", r.dsp}};
+  };
+  return {{"target_fps", p.target_fps},     {"clock_mhz", p.clock_mhz},
+          {"board", p.board.name},          {"cycles_per_frame", p.cycles_per_frame},
+          {"fps", p.fps},                   {"bottleneck", p.bottleneck},
+          {"meets_target", p.meets_target}, {"total", resources(p.total)},
+          {"units", resources(p.units_total)}, {"converters", resources(p.converters)},
+          {"fifos", resources(p.fifos)},    {"utilization", p.utilization},
+          {"binding", p.binding},           {"fits", p.fits},
+          {"max_utilization", p.max_utilization}, {"max_fitting_fps", p.max_fitting_fps},
+          {"text", folding_totals_text(p)}};
 }
 
 }  // namespace sq

@@ -74,5 +74,13 @@ nlohmann::json folding_config_json(const FoldingPlan& p);
 // A Markdown table: unit, kind, PE, SIMD, cycles, LUT, BRAM18, DSP; then the totals
 // against the board and the bottleneck.
 std::string folding_report(const FoldingPlan& p);
+// Its last lines: the target and bottleneck, the totals against the board, and what
+// binds when the design does not fit.
+std::string folding_totals_text(const FoldingPlan& p);
+// The same numbers as JSON (export.json's "folding"): target_fps, clock_mhz, board,
+// cycles_per_frame, fps, bottleneck, meets_target, total / units / converters / fifos
+// {lut, bram18, uram, dsp}, utilization, binding, fits, max_utilization,
+// max_fitting_fps, and "text" (folding_totals_text).
+nlohmann::json folding_summary_json(const FoldingPlan& p);
 
 }  // namespace sq
