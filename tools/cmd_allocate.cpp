@@ -6,10 +6,10 @@
 #include "cli_common.h"
 #include "commands.h"
 #include "export/dataflow/cost_model.h"
-#include "export/dataflow/layer_cost.h"
 #include "quant/fpga_spacepose_format.h"
 #include "sensitivity/allocate.h"
 #include "sensitivity/controls.h"
+#include "sensitivity/fpga_budget.h"
 #include "util/fs.h"
 
 namespace sq::cli {
@@ -117,26 +117,14 @@ int allocate(int argc, char** argv) {
     const bool fpga = r.count("fpga-budget") || r.count("fpga");
     if (fpga) {
       const Board board = board_by_name(r["board"].as<std::string>());
-      std::set<int> ws(req.weight_candidates.begin(), req.weight_candidates.end()),
-          as(req.act_candidates.begin(), req.act_candidates.end());
-      as.insert(act_bits);  // projections take the shared quantizer's bits
-      std::unique_ptr<BitWidthConfig> of;
-      if (r.count("budget-of")) {
-        of = std::make_unique<BitWidthConfig>(BitWidthConfig::load(r["budget-of"].as<std::string>(), table));
-        for (const auto& l : of->layers()) {
-          ws.insert(l.weight_bits);
-          as.insert(l.act_bits);
-        }
-      }
-      const BudgetCosts bc = fpga_costs(table, {ws.begin(), ws.end()}, {as.begin(), as.end()}, r["target-fps"].as<double>(),
-                                        r["clock-mhz"].as<double>(), board);
-      if (of) {
-        budgets.assign(2, 0);
-        for (const auto& l : table.layers()) {
-          const auto c = bc.cost(l.index, of->layer(l.index).weight_bits, of->layer(l.index).act_bits);
-          budgets[0] += c[0];
-          budgets[1] += c[1];
-        }
+      std::vector<BitWidthConfig> of;  // --budget-of: its resources are the budget
+      if (r.count("budget-of")) of.push_back(BitWidthConfig::load(r["budget-of"].as<std::string>(), table));
+      std::vector<int> acts = req.act_candidates;
+      acts.push_back(act_bits);  // projections take the shared quantizer's bits
+      const BudgetCosts bc = fpga_costs(table, req.weight_candidates, acts,
+                                        {r["target-fps"].as<double>(), r["clock-mhz"].as<double>(), board}, of);
+      if (!of.empty()) {
+        budgets = map_fpga_cost(bc, of.front());
       } else {
         const double f = r["fpga-budget"].as<double>();
         SQ_CHECK(f > 0 && f <= 1, "--fpga-budget " << f << " is not a fraction of the board; allowed: (0, 1]");
@@ -159,9 +147,7 @@ int allocate(int argc, char** argv) {
     if (!reference.empty()) {
       // A reference over a tightened budget cannot be kept.
       const BitWidthConfig ref = BitWidthConfig::load(reference, table);
-      std::vector<int> w, ab;
-      for (const auto& l : ref.layers()) w.push_back(l.weight_bits), ab.push_back(l.act_bits);
-      const std::vector<double> ref_used = budget_used(*budget_costs, w, ab);
+      const std::vector<double> ref_used = map_fpga_cost(*budget_costs, ref);
       bool fits = true;
       for (size_t i = 0; i < budgets.size(); ++i) fits = fits && ref_used[i] <= budgets[i] + 1e-9;
       if (fits) a = keep_reference_unless_better(a, costs, table, ref);

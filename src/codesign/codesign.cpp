@@ -10,12 +10,12 @@
 
 #include "codesign/measure.h"
 #include "export/dataflow/cost_model.h"
-#include "export/dataflow/layer_cost.h"
 #include "export/exporter.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "sensitivity/allocate.h"
 #include "sensitivity/controls.h"
+#include "sensitivity/fpga_budget.h"
 #include "sensitivity/method_choice.h"
 #include "sensitivity/results.h"
 #include "util/error.h"
@@ -87,24 +87,11 @@ struct Design {
   std::vector<double> layer_cost;  // LUT, BRAM18 of the layers' units at its rate
 };
 
-std::vector<int> weights_of(const BitWidthConfig& b) {
-  std::vector<int> w;
-  for (const auto& l : b.layers()) w.push_back(l.weight_bits);
-  return w;
-}
-std::vector<int> acts_of(const BitWidthConfig& b) {
-  std::vector<int> a;
-  for (const auto& l : b.layers()) a.push_back(l.act_bits);
-  return a;
-}
-
 // The layers' units at `rate` priced for every bit width the maps may take.
 BudgetCosts costs_at(const CodesignConfig& c, const LayerTable& table, const BitWidthConfig& reference, double rate) {
-  std::set<int> ws(c.weight_candidates.begin(), c.weight_candidates.end()), as(c.act_candidates.begin(), c.act_candidates.end());
-  as.insert(c.shared_act_bits);
-  as.insert(reference.shared_act_bits());
-  for (const auto& l : reference.layers()) ws.insert(l.weight_bits), as.insert(l.act_bits);
-  return fpga_costs(table, {ws.begin(), ws.end()}, {as.begin(), as.end()}, rate, c.clock_mhz, board_by_name(c.board));
+  std::vector<int> acts = c.act_candidates;
+  acts.push_back(c.shared_act_bits);
+  return fpga_costs(table, c.weight_candidates, acts, {rate, c.clock_mhz, board_by_name(c.board)}, {reference});
 }
 
 nlohmann::json resources_json(const Resources& r) {
@@ -253,7 +240,7 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
     ref.role = "reference";
     ref.name = "reference";
     ref.bits = reference;
-    ref.layer_cost = budget_used(costs_at(c, deploy_table, reference, c.reference_fps), weights_of(reference), acts_of(reference));
+    ref.layer_cost = map_fpga_cost(costs_at(c, deploy_table, reference, c.reference_fps), reference);
     designs.push_back(ref);
   }
   std::filesystem::create_directories(join_path(c.out, "maps"));
@@ -290,7 +277,7 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
       d.role = role.rfind("random", 0) == 0 ? "random" : role;
       d.name = prefix + role;
       d.bits = a.config;
-      d.layer_cost = budget_used(bc, weights_of(a.config), acts_of(a.config));
+      d.layer_cost = map_fpga_cost(bc, a.config);
       write_json_atomic(join_path(c.out, "maps/" + d.name + ".json"), a.config.to_json());
       designs.push_back(d);
     }

@@ -1,7 +1,7 @@
 // `spacequant codesign`: how fast can a design on this board go at the reference map's
 // accuracy? For each frame rate, weight (and activation) bits are allocated from a
 // sensitivity sweep under a share of the board's LUT and BRAM18 at that rate (the cost
-// model's price of each layer's unit, export/dataflow/layer_cost.h), with controls of
+// model's price of each layer's unit, sensitivity/fpga_budget.h), with controls of
 // the same budget (the uniform map with the most bits that fits, random maps of equal
 // cost); every map is trained by QAT from one checkpoint with paired seeds and scored
 // against the reference (the paper map at 250 FPS) by compare-maps' machinery

@@ -67,7 +67,7 @@ struct Allocation {
 };
 
 // What a budget counts, per layer and (weight, act) bits: one resource (weight memory in
-// bits, or LUTs) or two (LUT and BRAM18 of the layer's FPGA unit, export/dataflow/layer_cost.h).
+// bits, or LUTs) or two (LUT and BRAM18 of the layer's FPGA unit, sensitivity/fpga_budget.h).
 struct BudgetCosts {
   std::vector<std::string> units{"kbits"};  // how each resource is named in messages
   std::vector<double> scale{1000};          // budget in units = cost / scale

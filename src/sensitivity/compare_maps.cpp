@@ -15,7 +15,7 @@
 #include <sstream>
 
 #include "data/dataset.h"
-#include "export/dataflow/layer_cost.h"
+#include "sensitivity/fpga_budget.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "sensitivity/controls.h"
@@ -262,17 +262,8 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
   const LayerTable table = LayerTable::build(c.train.model);
   // FPGA cost of each map at the target rate: its layers' units priced by the cost model.
   std::vector<BitWidthConfig> configs;
-  std::set<int> ws, as;
-  for (const auto& [name, cfg] : c.maps) {
-    configs.push_back(BitWidthConfig::load(cfg, table));
-    as.insert(configs.back().shared_act_bits());
-    for (const auto& l : configs.back().layers()) {
-      ws.insert(l.weight_bits);
-      as.insert(l.act_bits);
-    }
-  }
-  const BudgetCosts fpga =
-      fpga_costs(table, {ws.begin(), ws.end()}, {as.begin(), as.end()}, c.target_fps, c.clock_mhz, board_by_name(c.board));
+  for (const auto& [name, cfg] : c.maps) configs.push_back(BitWidthConfig::load(cfg, table));
+  const BudgetCosts fpga = fpga_costs(table, {}, {}, {c.target_fps, c.clock_mhz, board_by_name(c.board)}, configs);
   nlohmann::json maps = nlohmann::json::array(), pairs = nlohmann::json::array();
   std::vector<SeedImageScores> scores(c.maps.size());
   std::vector<bool> complete(c.maps.size(), true);
@@ -281,12 +272,7 @@ nlohmann::json summarize_comparison(const CompareMapsConfig& config) {
   bo.resamples = c.bootstrap_resamples;
   for (size_t m = 0; m < c.maps.size(); ++m) {
     const auto& [name, cfg] = c.maps[m];
-    std::vector<int> w, a;
-    for (const auto& l : configs[m].layers()) {
-      w.push_back(l.weight_bits);
-      a.push_back(l.act_bits);
-    }
-    const std::vector<double> used = budget_used(fpga, w, a);
+    const std::vector<double> used = map_fpga_cost(fpga, configs[m]);
     nlohmann::json seeds = nlohmann::json::array();
     std::vector<std::string> filenames;
     for (int k = 1; k <= c.seeds; ++k) {

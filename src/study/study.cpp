@@ -12,7 +12,6 @@
 #include "codesign/codesign.h"
 #include "export/exporter.h"
 #include "export/dataflow/cost_model.h"
-#include "export/dataflow/layer_cost.h"
 #include "export/hls/csim.h"
 #include "export/rtl/rtlsim.h"
 #include "export/engine_agreement.h"
@@ -23,6 +22,7 @@
 #include "sensitivity/allocate.h"
 #include "sensitivity/compare_maps.h"
 #include "sensitivity/controls.h"
+#include "sensitivity/fpga_budget.h"
 #include "sensitivity/method_choice.h"
 #include "sensitivity/plot.h"
 #include "sensitivity/sweep.h"
@@ -263,16 +263,9 @@ void allocate_stage(const StudyConfig& c, const StudyPaths& p) {
   const Allocation a = keep_reference_unless_better(best, costs, table, paper);
   // The same at equal FPGA resources: the LUT and BRAM18 of the paper map's units folded
   // for the target frame rate on the board (export/dataflow/layer_cost.h).
-  std::set<int> wbits(c.candidates.begin(), c.candidates.end());
-  for (const auto& l : paper.layers()) wbits.insert(l.weight_bits);
-  const BudgetCosts fpga = fpga_costs(table, {wbits.begin(), wbits.end()}, {paper.shared_act_bits()}, c.target_fps,
-                                      c.clock_mhz, board_by_name(c.board));
-  std::vector<double> resources(2, 0.0);
-  for (const auto& l : table.layers()) {
-    const auto cost = fpga.cost(l.index, paper.layer(l.index).weight_bits, paper.layer(l.index).act_bits);
-    resources[0] += cost[0];
-    resources[1] += cost[1];
-  }
+  const BudgetCosts fpga =
+      fpga_costs(table, c.candidates, {paper.shared_act_bits()}, {c.target_fps, c.clock_mhz, board_by_name(c.board)}, {paper});
+  const std::vector<double> resources = map_fpga_cost(fpga, paper);
   AllocationRequest req;
   req.weight_candidates = c.candidates;
   req.act_candidates = {paper.shared_act_bits()};

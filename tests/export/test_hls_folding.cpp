@@ -15,6 +15,7 @@
 #include "export/hls/finn_config.h"
 #include "export/dataflow/folding.h"
 #include "export/dataflow/layer_cost.h"
+#include "sensitivity/fpga_budget.h"
 #include "export/dataflow/units.h"
 #include "export/passes.h"
 #include "support/quant_models.h"
@@ -427,7 +428,7 @@ TEST(FpgaBudget, CostsGrowWithBitsAndTheAllocationFitsLutAndBramOfTheBoard) {
   const sq::LayerTable table = sq::LayerTable::build(sq::ModelConfig{});
   const std::vector<int> wc = {3, 4, 6, 8}, ac = {4, 6, 8};
   const sq::Board board = sq::board_by_name("zcu104");
-  const sq::BudgetCosts fpga = sq::fpga_costs(table, wc, ac, 250, 187.5, board);
+  const sq::BudgetCosts fpga = sq::fpga_costs(table, wc, ac, {250, 187.5, board});
   ASSERT_EQ(fpga.units, (std::vector<std::string>{"LUT", "BRAM18"}));
   int64_t lut3 = 0, lut8 = 0, bram3 = 0, bram8 = 0;
   for (const auto& l : table.layers()) {

@@ -8,7 +8,7 @@
 #include <random>
 #include <set>
 
-#include "export/dataflow/layer_cost.h"
+#include "sensitivity/fpga_budget.h"
 #include "sensitivity/allocate.h"
 #include "sensitivity/controls.h"
 #include "sensitivity/plot.h"
@@ -172,7 +172,7 @@ TEST(AllocationControls, RandomMapsFillTheBudgetWithinOnePercentAndDiffer) {
   // within 1% of its budget, neither over.
   sq::AllocationRequest fpga_req;
   fpga_req.act_candidates = {4, 8};
-  const auto fc = sq::fpga_costs(table(), {3, 4, 6, 8}, {4, 8}, 250, 187.5, sq::board_by_name("zcu104"));
+  const auto fc = sq::fpga_costs(table(), {3, 4, 6, 8}, {4, 8}, {250, 187.5, sq::board_by_name("zcu104")});
   const auto least = sq::budget_used(fc, std::vector<int>(52, 3), std::vector<int>(52, 4));
   const std::vector<double> budgets{1.3 * least[0], 1.3 * least[1]};
   for (const auto& m : sq::random_controls(costs, table(), fc, budgets, fpga_req, 3, 7)) {

@@ -5,7 +5,6 @@
 #include "export/dataflow/folding.h"
 #include "util/error.h"
 
-#include <memory>
 
 namespace sq {
 
@@ -30,30 +29,9 @@ Unit layer_unit(const LayerInfo& l, int weight_bits, int act_bits) {
   return u;
 }
 
-BudgetCosts fpga_costs(const LayerTable& table, const std::vector<int>& weight_candidates,
-                       const std::vector<int>& act_candidates, double target_fps, double clock_mhz, const Board& board) {
-  BudgetCosts c;
-  c.units = {"LUT", "BRAM18"};
-  c.scale = {1, 1};
-  c.prices_activations = true;
-  // [layer][(w, a)] -> {LUT, BRAM18}, every pair folded once here.
-  auto table_of = std::make_shared<std::vector<std::map<std::pair<int, int>, std::vector<int64_t>>>>();
-  for (const auto& l : table.layers()) {
-    std::map<std::pair<int, int>, std::vector<int64_t>> per_bits;
-    for (int w : weight_candidates)
-      for (int a : act_candidates) {
-        const FoldingPlan p = solve_folding({layer_unit(l, w, a)}, target_fps, clock_mhz, board);
-        per_bits[{w, a}] = {static_cast<int64_t>(std::ceil(p.total.lut)), static_cast<int64_t>(std::ceil(p.total.bram18))};
-      }
-    table_of->push_back(per_bits);
-  }
-  c.cost = [table_of](int layer, int w, int a) {
-    const auto& m = table_of->at(layer);
-    const auto it = m.find({w, a});
-    SQ_CHECK(it != m.end(), "allocate: no FPGA cost for layer " << layer << " at " << w << "/" << a << " bits");
-    return it->second;
-  };
-  return c;
+Resources layer_unit_resources(const LayerInfo& l, int weight_bits, int act_bits, double target_fps, double clock_mhz,
+                               const Board& board) {
+  return solve_folding({layer_unit(l, weight_bits, act_bits)}, target_fps, clock_mhz, board).total;
 }
 
 }  // namespace sq

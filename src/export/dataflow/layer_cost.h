@@ -1,9 +1,9 @@
 // The FPGA cost of a bit-width choice before any model exists: each layer of the layer
 // table as its dataflow unit (MVAU, VVAU for depthwise; thresholds and sliding window
 // included) at (weight, act) bits, folded alone for the target frame rate, priced in LUTs
-// and BRAM18 by the cost model. `allocate --fpga-budget` minimizes the predicted loss
-// under both sums. Width converters and FIFOs between units are not in it: they are
-// the board's headroom (--fpga-budget below 1).
+// and BRAM18 by the cost model (sensitivity/fpga_budget.h turns these prices into the
+// allocation's budget). Width converters and FIFOs between units are not in it: they are
+// the board's headroom.
 // Accumulator widths use FINN's bound W + A + ceil(log2(MW)) (no weights yet); inputs
 // are the activation bits (8-bit pixels for the first conv).
 #pragma once
@@ -12,14 +12,13 @@
 
 #include "export/dataflow/cost_model.h"
 #include "models/layer_table.h"
-#include "sensitivity/allocate.h"
 
 namespace sq {
 
 Unit layer_unit(const LayerInfo& l, int weight_bits, int act_bits);
 
-// Resources "LUT" and "BRAM18" for every (weight, act) pair of the candidates.
-BudgetCosts fpga_costs(const LayerTable& table, const std::vector<int>& weight_candidates,
-                       const std::vector<int>& act_candidates, double target_fps, double clock_mhz, const Board& board);
+// The layer's unit at (weight, act) bits folded alone for the frame rate on the board.
+Resources layer_unit_resources(const LayerInfo& l, int weight_bits, int act_bits, double target_fps, double clock_mhz,
+                               const Board& board);
 
 }  // namespace sq
