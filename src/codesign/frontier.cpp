@@ -209,7 +209,7 @@ void write_frontier_figure(const nlohmann::json& f, const std::string& path) {
   for (Role r : roles) {
     marker(img, {lx + 6, top - 22}, r, true);
     chart::text(img, role_label(r), {lx + 16, top - 17}, chart::kTickScale);
-    lx += 40 + chart::text_width(role_label(r), chart::kTickScale);
+    lx += 28 + chart::text_width(role_label(r), chart::kTickScale);
   }
   chart::text(img, "hollow: does not fit", {lx + 6, top - 17}, chart::kTickScale);
   chart::write_png(path, img);
