@@ -117,14 +117,15 @@ int allocate(int argc, char** argv) {
     const bool fpga = r.count("fpga-budget") || r.count("fpga");
     if (fpga) {
       const Board board = board_by_name(r["board"].as<std::string>());
-      std::vector<BitWidthConfig> of;  // --budget-of: its resources are the budget
-      if (r.count("budget-of")) of.push_back(BitWidthConfig::load(r["budget-of"].as<std::string>(), table));
+      std::vector<BitWidthConfig> priced;  // --budget-of (its resources are the budget) and --reference
+      if (r.count("budget-of")) priced.push_back(BitWidthConfig::load(r["budget-of"].as<std::string>(), table));
+      if (r.count("reference")) priced.push_back(BitWidthConfig::load(r["reference"].as<std::string>(), table));
       std::vector<int> acts = req.act_candidates;
       acts.push_back(act_bits);  // projections take the shared quantizer's bits
       const BudgetCosts bc = fpga_costs(table, req.weight_candidates, acts,
-                                        {r["target-fps"].as<double>(), r["clock-mhz"].as<double>(), board}, of);
-      if (!of.empty()) {
-        budgets = map_fpga_cost(bc, of.front());
+                                        {r["target-fps"].as<double>(), r["clock-mhz"].as<double>(), board}, priced);
+      if (r.count("budget-of")) {
+        budgets = map_fpga_cost(bc, priced.front());
       } else {
         const double f = r["fpga-budget"].as<double>();
         SQ_CHECK(f > 0 && f <= 1, "--fpga-budget " << f << " is not a fraction of the board; allowed: (0, 1]");

@@ -25,9 +25,9 @@ int codesign(int argc, char** argv) {
     ("board", "zcu104 or ultra96", cxxopts::value<std::string>()->default_value(d.board))
     ("clock-mhz", "accelerator clock", cxxopts::value<double>()->default_value("187.5"))
     ("allocation-budget", "share of the board's LUT and BRAM18 the layers' units may take at each rate",
-     cxxopts::value<double>()->default_value("0.75"))
+     cxxopts::value<double>()->default_value("0.85"))
     ("max-utilization", "a whole design fits within this share of every resource", cxxopts::value<double>()->default_value("0.85"))
-    ("candidates", "weight bit widths to choose from", cxxopts::value<std::string>()->default_value("3,4,6,8"))
+    ("candidates", "weight bit widths to choose from", cxxopts::value<std::string>()->default_value("2,3,4,6,8"))
     ("act-candidates", "activation bit widths to choose from (4..8)", cxxopts::value<std::string>()->default_value("4"))
     ("act-bits", "the shared quantizers' bits", cxxopts::value<int>()->default_value("4"))
     ("no-uniform", "no uniform control")

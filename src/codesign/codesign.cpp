@@ -207,7 +207,7 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
   } else {
     SQ_CHECK(c.force || !file_exists(record), "codesign: '" << c.out << "' holds a codesign; pass --resume or --force");
     if (c.force)  // codesign's own outputs only
-      for (const char* f : {"maps", "compare", "frontier.json", "frontier.md", "frontier.png", "codesign.json"})
+      for (const char* f : {"maps", "compare", "chosen", "frontier.json", "frontier.md", "frontier.png", "codesign.json"})
         std::filesystem::remove_all(join_path(c.out, f));
     std::filesystem::create_directories(c.out);
     write_json_atomic(record, recorded_config(c));

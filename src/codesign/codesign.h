@@ -43,12 +43,15 @@ struct CodesignConfig {
   double clock_mhz = 187.5;
   // The allocation's budget: this share of the board's LUT and BRAM18 for the layers'
   // units (the width converters and FIFOs take part of the rest).
-  double allocation_budget = 0.75;
+  // 0.85 and 2-bit candidates: each unit priced alone holds its weights in block RAM, so
+  // the paper map's units alone price 515 BRAM18 (83% of the ZCU104) at 240x240 where the
+  // whole folding, moving memories into LUTs, takes 468; at 0.75 with 3..8 bits no map fit.
+  double allocation_budget = 0.85;
   double max_utilization = 0.85;   // a design fits when every resource is within this share
   // The designs' input size (0: the size training uses): the allocation prices and the
   // folding folds each layer at it; accuracy is measured at the training's.
   int deploy_h = 0, deploy_w = 0;
-  std::vector<int> weight_candidates{3, 4, 6, 8};
+  std::vector<int> weight_candidates{2, 3, 4, 6, 8};
   std::vector<int> act_candidates{4};
   int shared_act_bits = 4;
   bool uniform_control = true;

@@ -9,6 +9,7 @@
 #include "export/hls/csim.h"
 #include "export/rtl/rtlsim.h"
 #include "export/rtl/synth.h"
+#include "train/checkpoint.h"
 #include "util/error.h"
 #include "util/fs.h"
 
@@ -16,8 +17,10 @@ namespace sq {
 
 namespace {
 
+// What the export was made from: a retrained checkpoint at the same path is another design.
 nlohmann::json exported_design(const DesignMeasurementOptions& o) {
-  return {{"checkpoint", o.checkpoint},   {"fps", o.fps},         {"clock_mhz", o.clock_mhz},
+  return {{"checkpoint", o.checkpoint},   {"weights", read_checkpoint_meta(o.checkpoint).weights_checksum},
+          {"fps", o.fps},                 {"clock_mhz", o.clock_mhz},
           {"board", o.board},             {"max_utilization", o.max_utilization},
           {"input_size", {o.input_h, o.input_w}}};
 }

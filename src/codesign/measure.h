@@ -3,7 +3,8 @@
 // (every code against the integer engine; the measured frame rate beside the folding's
 // estimate), and its blocks synthesized by Yosys (the totals against the board).
 //   DIR/export/            export --format rtl (int/, rtl/; rtl/synthesis.md, .json)
-//   DIR/design.json        what was exported (checkpoint, rate, clock, board, input size):
+//   DIR/design.json        what was exported (checkpoint and its weights' checksum, rate,
+//                          clock, board, input size):
 //                          the same design is not exported again, so Verilator's build
 //                          and Yosys's cache (rtl/synth/) are kept across resumes
 //   DIR/rtlsim.json        the simulation's report

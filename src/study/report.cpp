@@ -298,8 +298,12 @@ void folding(std::ostringstream& out, const std::string& dir) {
   out << "## Folding and resources (allocated model)\n\n";
   const std::string path = join_path(dir, "export/export.json");
   const nlohmann::json e = file_exists(path) ? read_json_file(path) : nlohmann::json::object();
-  if (!e.contains("folding")) {
+  if (!file_exists(path)) {
     out << "(the export stage has not run yet)\n\n";
+    return;
+  }
+  if (!e.contains("folding")) {  // an export written before export.json had the folding's numbers
+    out << "(this export's export.json has no folding summary; the totals are in `export/hls/folding.md`)\n\n";
     return;
   }
   // The totals (export.json's folding summary); the per-unit table stays in folding.md.

@@ -560,7 +560,7 @@ void codesign_stage(const StudyConfig& c, const StudyPaths& p) {
   d.clock_mhz = c.clock_mhz;
   d.deploy_h = c.deploy_h;
   d.deploy_w = c.deploy_w;
-  d.weight_candidates = c.candidates;
+  d.weight_candidates = c.compare_candidates;  // with 2 bits: at 240x240 3..8 bits do not fit (codesign.h)
   d.random_controls = std::min(c.compare_random, 1);
   d.control_seed = c.seed;
   d.reference_fps = c.target_fps;
@@ -611,7 +611,7 @@ void check_study_config(const StudyConfig& c) {
   for (size_t i = 0; i < c.codesign_rates.size(); ++i)
     SQ_CHECK(c.codesign_rates[i] > 0 && (i == 0 || c.codesign_rates[i] > c.codesign_rates[i - 1]),
              "study: --codesign-rates: " << c.codesign_rates[i] << ": allowed: frame rates above 0, rising");
-  SQ_CHECK(c.deploy_h > 0 && c.deploy_w > 0, "study: --deploy-size " << c.deploy_h << "x" << c.deploy_w << " is not an input size");
+  SQ_CHECK(c.codesign_rates.empty() || (c.deploy_h > 0 && c.deploy_w > 0), "study: --deploy-size " << c.deploy_h << "x" << c.deploy_w << " is not an input size");
   for (const double f : c.compare_budgets)
     SQ_CHECK(f > 0 && f <= 1, "study: --compare-budgets: " << f << " is not a fraction of the paper map's weight memory; "
                                                               "allowed: (0, 1]");

@@ -12,6 +12,7 @@
 #include "codesign/codesign.h"
 #include "export/dataflow/cost_model.h"
 #include "export/exporter.h"
+#include "train/checkpoint.h"
 #include "sensitivity/sweep_fixture.h"
 #include "util/fs.h"
 
@@ -144,6 +145,9 @@ TEST(Codesign, TheChosenDesignIsExportedSimulatedAndSynthesizedAtTheDeploySize) 
   const nlohmann::json e = sq::read_json_file(out + "/chosen/export/export.json");
   EXPECT_EQ(e["image_size"], nlohmann::json::array({64, 80}));
   EXPECT_EQ(e["checkpoint"], out + "/compare/runs/reference/seed1/best.pt");
+  // What was exported names the checkpoint's weights: a retrained one is another design.
+  EXPECT_EQ(sq::read_json_file(out + "/chosen/design.json")["weights"],
+            sq::read_checkpoint_meta(out + "/compare/runs/reference/seed1/best.pt").weights_checksum);
   // rtlsim: both frames, every code equal to the integer engine's.
   ASSERT_FALSE(m["rtlsim"].contains("error")) << m["rtlsim"];
   EXPECT_TRUE(m["rtlsim"]["bit_exact"].get<bool>());

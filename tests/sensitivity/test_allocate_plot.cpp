@@ -335,6 +335,10 @@ TEST(AllocateCli, PaperAndBudgetPoliciesWriteConfigs) {
   ASSERT_EQ(fpga.rc, 0) << fpga.output;
   EXPECT_THAT(fpga.output, ::testing::HasSubstr("budget 195840.0 LUT"));
   EXPECT_THAT(fpga.output, ::testing::HasSubstr("budget 530.4 BRAM18"));
+  // A --reference with widths outside the candidates (2 bits) is priced too.
+  auto with_reference = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --fpga-budget 0.85"
+                                          " --reference w2a4 --out " + dir + "/r.json");
+  ASSERT_EQ(with_reference.rc, 0) << with_reference.output;
   auto tiny = sq::test::run_cli("allocate --sensitivity " + dir + " --policy budget --fpga-budget 0.01 --out " + dir + "/t.json");
   EXPECT_NE(tiny.rc, 0);
   EXPECT_THAT(tiny.output, ::testing::HasSubstr("no map with the candidates fits the budget of 2304 LUT"));

@@ -194,7 +194,7 @@ TEST(Study, BadInputIsNamed) {
            {"--compare-seeds 0", "--compare-seeds 0"},
            {"--allocation-method hessian-int8", "'hessian-int8': allowed: auto, qat, ptq, hessian"},
            {"--codesign-rates 500,250", "250: allowed: frame rates above 0, rising"},
-           {"--deploy-size 0x48", "0x48"}}) {
+           {"--codesign-rates 500 --deploy-size 0x48", "0x48"}}) {
     r = run_cli("study --data " + root + " --out " + root + "/y " + args);
     EXPECT_NE(r.rc, 0) << args;
     EXPECT_NE(r.output.find(named), std::string::npos) << args << "\n" << r.output;
