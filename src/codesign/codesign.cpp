@@ -94,10 +94,6 @@ BudgetCosts costs_at(const CodesignConfig& c, const LayerTable& table, const Bit
   return fpga_costs(table, c.weight_candidates, acts, {rate, c.clock_mhz, board_by_name(c.board)}, {reference});
 }
 
-nlohmann::json resources_json(const Resources& r) {
-  return {{"lut", r.lut}, {"bram18", r.bram18}, {"uram", r.uram}, {"dsp", r.dsp}};
-}
-
 // The pair of `name` and the reference in the comparison, as `name` - reference.
 nlohmann::json verdict_against(const nlohmann::json& comparison, const std::string& name, const std::string& ref) {
   for (const auto& p : comparison.at("pairs")) {
@@ -189,13 +185,7 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
   const ModelConfig trained_model = with_init_model(c.compare).train.model;
   const LayerTable table = LayerTable::build(trained_model);
   // The hardware is priced at the deployment's input size (the weights are the same).
-  ModelConfig deployed_model = trained_model;
-  if (c.deploy_h > 0) {
-    deployed_model.image_h = c.deploy_h;
-    deployed_model.image_w = c.deploy_w;
-    validate_model_config(deployed_model, "codesign --deploy-size");
-  }
-  const LayerTable deploy_table = LayerTable::build(deployed_model);
+  const LayerTable deploy_table = LayerTable::build(at_input_size(trained_model, c.deploy_h, c.deploy_w, "codesign --deploy-size"));
   const BitWidthConfig reference = BitWidthConfig::load(c.reference, table);
   SQ_CHECK(!reference.is_float(), "codesign: --reference '" << c.reference << "' is Float32");
   const std::string record = join_path(c.out, "codesign.json");
@@ -321,14 +311,8 @@ nlohmann::json run_codesign(const CodesignConfig& config) {
     if (file_exists(ckpt)) {
       try {
         const FoldingPlan p = fold_checkpoint(ckpt, d.rate, c.clock_mhz, c.board, c.max_utilization, c.deploy_h, c.deploy_w);
-        row["design"] = {{"resources", resources_json(p.total)},
-                         {"utilization", p.utilization},
-                         {"binding", p.binding},
-                         {"fits", p.fits},
-                         {"meets_target", p.meets_target},
-                         {"estimated_fps", p.fps},
-                         {"bottleneck", p.bottleneck},
-                         {"from", ckpt}};
+        row["design"] = folding_summary_json(p);  // export.json's form of a folding
+        row["design"]["from"] = ckpt;
       } catch (const Error& e) {
         // One design that cannot be folded is reported, the frontier goes on.
         row["design"] = {{"fits", false}, {"binding", std::string("not folded: ") + e.what()}, {"utilization", 0.0}};

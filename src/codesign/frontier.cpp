@@ -34,12 +34,12 @@ std::string verdict_cell(const nlohmann::json& d) {
 
 std::string design_cell(const nlohmann::json& d) {
   const nlohmann::json& g = d.at("design");
-  if (!g.contains("resources")) return g.at("binding").get<std::string>();
-  const nlohmann::json& r = g.at("resources");
+  if (!g.contains("total")) return g.at("binding").get<std::string>();
+  const nlohmann::json& r = g.at("total");
   return format_double("%.0f", r.at("lut").get<double>()) + " LUT, " + format_double("%.0f", r.at("bram18").get<double>()) + " BRAM18, " +
          format_double("%.0f", r.at("dsp").get<double>()) + " DSP; " + format_double("%.0f", 100 * g.at("utilization").get<double>()) + "% " +
          g.at("binding").get<std::string>() + (g.at("fits").get<bool>() ? ", fits" : ", **does not fit**") + "; " +
-         format_double("%.1f", g.at("estimated_fps").get<double>()) + " FPS estimated";
+         format_double("%.1f", g.at("fps").get<double>()) + " FPS estimated";
 }
 
 enum class Role { Reference, Alloc, Uniform, Random };

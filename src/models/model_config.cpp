@@ -52,4 +52,12 @@ ModelConfig model_config_from_json(const nlohmann::json& j, const std::string& w
   return c;
 }
 
+ModelConfig at_input_size(ModelConfig c, int h, int w, const std::string& where) {
+  if (h == 0 && w == 0) return c;
+  c.image_h = h;
+  c.image_w = w;
+  validate_model_config(c, where);
+  return c;
+}
+
 }  // namespace sq

@@ -20,5 +20,8 @@ nlohmann::json model_config_to_json(const ModelConfig& c);
 ModelConfig model_config_from_json(const nlohmann::json& j, const std::string& where);
 // Throws naming `where` and the field when a value is out of range.
 void validate_model_config(const ModelConfig& c, const std::string& where);
+// The same model for another input size (h, w > 0; 0, 0: unchanged), checked: a design
+// for a deployment size (the weights do not depend on it).
+ModelConfig at_input_size(ModelConfig c, int h, int w, const std::string& where);
 
 }  // namespace sq

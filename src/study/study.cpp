@@ -200,6 +200,16 @@ TrainConfig train_config(const StudyConfig& c, const StudyPaths& p, const std::s
   return t;
 }
 
+// Each run of compare-maps (the compare and codesign stages): QAT as the paper run, for
+// compare_epochs; compare-maps sets the bits, and resumes or starts each run itself.
+TrainConfig comparison_train_config(const StudyConfig& c, const StudyPaths& p) {
+  TrainConfig t = train_config(c, p, "paper");
+  t.epochs = c.compare_epochs;
+  t.bits.clear();
+  t.resume = t.force = false;
+  return t;
+}
+
 void train_stage(const StudyConfig& c, const StudyPaths& p, const std::string& run) {
   const TrainResult r = train(train_config(c, p, run));
   std::printf("study %s: best epoch %d, val ESA %.4f\n", run.c_str(), r.best_epoch, r.best.esa_score);
@@ -525,10 +535,7 @@ void compare_stage(const StudyConfig& c, const StudyPaths& p) {
     cm.out = p.at("compare/" + tag);
     cm.maps = maps;
     cm.seeds = c.compare_seeds;
-    cm.train = train_config(c, p, "paper");
-    cm.train.epochs = c.compare_epochs;
-    cm.train.bits.clear();
-    cm.train.resume = cm.train.force = false;
+    cm.train = comparison_train_config(c, p);
     cm.target_fps = c.target_fps;
     cm.clock_mhz = c.clock_mhz;
     cm.board = c.board;
@@ -568,10 +575,7 @@ void codesign_stage(const StudyConfig& c, const StudyPaths& p) {
   d.measure_synthesis = c.codesign_synthesis;
   d.jobs = std::max(1, c.threads);
   d.compare.seeds = c.compare_seeds;
-  d.compare.train = train_config(c, p, "paper");
-  d.compare.train.epochs = c.compare_epochs;
-  d.compare.train.bits.clear();
-  d.compare.train.resume = d.compare.train.force = false;
+  d.compare.train = comparison_train_config(c, p);
   d.resume = file_exists(join_path(d.out, "codesign.json"));  // a killed stage continues
   d.force = !d.resume;
   const nlohmann::json f = run_codesign(d);

@@ -231,11 +231,7 @@ LoadedCheckpoint load_checkpoint(const std::string& path, int input_h, int input
   const CheckpointFile f = read_file(path);
   LoadedCheckpoint out;
   out.meta = f.meta;
-  if (input_h > 0 || input_w > 0) {
-    out.meta.model.image_h = input_h;
-    out.meta.model.image_w = input_w;
-    validate_model_config(out.meta.model, path + " at the input size asked for");
-  }
+  out.meta.model = at_input_size(out.meta.model, input_h, input_w, path + " at the input size asked for");
   // The bit widths recorded with the weights rebuild the same (quantized) model.
   out.model = make_ursonet(out.meta.model,
                             BitWidthConfig::from_json(out.meta.bits, LayerTable::build(out.meta.model), path + ": bits"));

@@ -73,8 +73,8 @@ TEST(Codesign, TwoRateFrontierWithItsFiguresAndFitsByHand) {
   bool one_by_hand = false;
   for (const auto& d : f["designs"]) {
     const auto& g = d["design"];
-    ASSERT_TRUE(g.contains("resources")) << d["map"];
-    const auto& res = g["resources"];
+    ASSERT_TRUE(g.contains("total")) << d["map"];
+    const auto& res = g["total"];
     const bool fits = res["lut"].get<double>() <= 0.85 * board.capacity.lut &&
                       res["bram18"].get<double>() <= 0.85 * board.capacity.bram18 &&
                       res["dsp"].get<double>() <= 0.85 * board.capacity.dsp &&
@@ -135,7 +135,7 @@ TEST(Codesign, TheChosenDesignIsExportedSimulatedAndSynthesizedAtTheDeploySize) 
   ASSERT_EQ(alloc["role"], "alloc");
   const sq::FoldingPlan at_deploy = sq::fold_checkpoint(alloc["design"]["from"], 250, 187.5, "ultra96", 0.85, 64, 80);
   const sq::FoldingPlan at_training = sq::fold_checkpoint(alloc["design"]["from"], 250, 187.5, "ultra96");
-  EXPECT_DOUBLE_EQ(at_deploy.total.lut, alloc["design"]["resources"]["lut"].get<double>());
+  EXPECT_DOUBLE_EQ(at_deploy.total.lut, alloc["design"]["total"]["lut"].get<double>());
   EXPECT_NE(at_deploy.total.lut, at_training.total.lut);
   EXPECT_NE(sq::read_text_file(out + "/frontier.md").find("for 64x80 input"), std::string::npos);
   // One seed: every verdict inconclusive, no answer, so the reference's design is measured.
@@ -196,7 +196,7 @@ TEST(Codesign, KilledRunResumesToTheSameFrontier) {
   for (size_t i = 0; i < f["designs"].size(); ++i) {
     EXPECT_EQ(g["designs"][i]["map"], f["designs"][i]["map"]);
     EXPECT_EQ(g["designs"][i]["esa_mean"], f["designs"][i]["esa_mean"]) << f["designs"][i]["map"];
-    EXPECT_EQ(g["designs"][i]["design"]["resources"], f["designs"][i]["design"]["resources"]);
+    EXPECT_EQ(g["designs"][i]["design"]["total"], f["designs"][i]["design"]["total"]);
   }
   EXPECT_EQ(g["answer"], f["answer"]);
   // A design whose checkpoint cannot be read is reported as not folded; the rest stands.
@@ -212,7 +212,7 @@ TEST(Codesign, KilledRunResumesToTheSameFrontier) {
       EXPECT_FALSE(d["design"]["fits"].get<bool>());
       EXPECT_NE(d["design"]["binding"].get<std::string>().find("not folded"), std::string::npos) << d["design"];
     } else {
-      folded += d["design"].contains("resources") ? 1 : 0;
+      folded += d["design"].contains("total") ? 1 : 0;
     }
   }
   EXPECT_EQ(folded, 6);
