@@ -61,8 +61,21 @@ elseif(NOT SPACEQUANT_ALLOCATOR STREQUAL "system")
   message(FATAL_ERROR "SPACEQUANT_ALLOCATOR='${SPACEQUANT_ALLOCATOR}': allowed: tcmalloc, system")
 endif()
 
-# One library holds all the work; the CLI and the tests only link it.
-file(GLOB SPACEQUANT_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*/*.cpp ${PROJECT_SOURCE_DIR}/src/*/*/*.cpp)
+# What every layer compiles and links with: the outside libraries and the warnings.
+add_library(sq_deps INTERFACE)
+target_link_libraries(sq_deps INTERFACE ${ALLOCATOR_LIBS} ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
+                      nlohmann_json::nlohmann_json Threads::Threads onnx_proto ${CMAKE_DL_LIBS})
+target_include_directories(sq_deps INTERFACE ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
+target_compile_options(sq_deps INTERFACE -Wall -Wno-unused-parameter)
+
+# libtorch headers dominate compile time: <torch/torch.h> is precompiled once, here, and
+# reused by every target (for the sources that include libtorch:
+# cmake/precompiled_torch.cmake).
+file(WRITE ${PROJECT_BINARY_DIR}/generated/torch_pch.cpp "// owns the precompiled <torch/torch.h>\n")
+add_library(sq_torch_pch STATIC ${PROJECT_BINARY_DIR}/generated/torch_pch.cpp)
+target_link_libraries(sq_torch_pch PUBLIC sq_deps)
+target_precompile_headers(sq_torch_pch PRIVATE <torch/torch.h>)
+
 # The static files the FPGA generators write out travel inside the binary
 # (cmake/embed_files.cmake): the HLS library, g++ shim and C-simulation driver; the
 # Verilog module library and the Verilator test bench.
@@ -79,6 +92,8 @@ set(HLS_LIBRARY_CPP ${PROJECT_BINARY_DIR}/generated/hls_library_files.cpp)
 set(RTL_LIBRARY_CPP ${PROJECT_BINARY_DIR}/generated/rtl_library_files.cpp)
 embed_files(${PROJECT_SOURCE_DIR}/src/export/hls/lib hls_library_files export/hls/codegen.h ${HLS_LIBRARY_CPP})
 embed_files(${PROJECT_SOURCE_DIR}/src/export/rtl/files rtl_library_files export/rtl/codegen.h ${RTL_LIBRARY_CPP})
+set(SQ_EXTRA_SOURCES_export/hls ${HLS_LIBRARY_CPP})
+set(SQ_EXTRA_SOURCES_export/rtl ${RTL_LIBRARY_CPP})
 # Kernels whose vectorization depends on floating-point flags (target_clones gives them
 # an AVX2 version; a per-function optimize attribute would stop inlining instead):
 # the fake quantizers' selects vectorize only without trapping math, and the
@@ -89,16 +104,15 @@ set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/fake_quant.cpp PROPE
 set_source_files_properties(${PROJECT_SOURCE_DIR}/src/quant/requantizer.cpp PROPERTIES
                             COMPILE_OPTIONS -ffp-contract=off SKIP_PRECOMPILE_HEADERS ON)
 include(${PROJECT_SOURCE_DIR}/cmake/precompiled_torch.cmake)
-sq_precompile_torch_only_where_used(${SPACEQUANT_SOURCES})
-add_library(spacequant STATIC ${SPACEQUANT_SOURCES} ${HLS_LIBRARY_CPP} ${RTL_LIBRARY_CPP})
-target_include_directories(spacequant PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(spacequant PUBLIC ${ALLOCATOR_LIBS} ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen
-                      nlohmann_json::nlohmann_json Threads::Threads onnx_proto ${CMAKE_DL_LIBS})
-target_include_directories(spacequant PUBLIC ${TORCH_INCLUDE_DIRS} ${OpenCV_INCLUDE_DIRS})
-target_compile_options(spacequant PUBLIC -Wall -Wno-unused-parameter)
-# libtorch headers dominate compile time: precompile them once (for the sources that
-# include them: cmake/precompiled_torch.cmake).
-target_precompile_headers(spacequant PRIVATE <torch/torch.h>)
+
+# One library per layer of src/layers.txt (cmake/layers.cmake): each sees only its own
+# folder and the folders below it, so an include that runs back up the house does not
+# compile. `spacequant` is all of them; the CLI and the tests link it.
+include(${PROJECT_SOURCE_DIR}/cmake/layers.cmake)
+sq_layers_from(${PROJECT_SOURCE_DIR}/src/layers.txt)
+add_library(spacequant INTERFACE)
+target_link_libraries(spacequant INTERFACE ${SQ_TOP_LAYERS})
+target_include_directories(spacequant INTERFACE ${PROJECT_SOURCE_DIR}/src)
 
 file(GLOB CLI_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tools/*.cpp)
 sq_precompile_torch_only_where_used(${CLI_SOURCES})
@@ -106,7 +120,7 @@ add_executable(spacequant_cli ${CLI_SOURCES})
 set_target_properties(spacequant_cli PROPERTIES OUTPUT_NAME spacequant
                       RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 target_link_libraries(spacequant_cli PRIVATE spacequant cxxopts::cxxopts)
-target_precompile_headers(spacequant_cli REUSE_FROM spacequant)
+target_precompile_headers(spacequant_cli REUSE_FROM sq_torch_pch)
 
 # The parsers of outside input behind one entry point: the fuzz targets and the suite's
 # replay of the fuzz corpora (tests/fuzz) link it.
@@ -115,7 +129,7 @@ sq_precompile_torch_only_where_used(${FUZZ_PARSER_SOURCES})
 add_library(spacequant_fuzz_parsers STATIC ${FUZZ_PARSER_SOURCES})
 target_include_directories(spacequant_fuzz_parsers PUBLIC ${PROJECT_SOURCE_DIR}/fuzz)
 target_link_libraries(spacequant_fuzz_parsers PUBLIC spacequant)
-target_precompile_headers(spacequant_fuzz_parsers REUSE_FROM spacequant)
+target_precompile_headers(spacequant_fuzz_parsers REUSE_FROM sq_torch_pch)
 
 include(CTest)
 if(BUILD_TESTING)

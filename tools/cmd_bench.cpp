@@ -1,7 +1,7 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
-#include "bench/bench.h"
+#include "benchmark/bench.h"
 #include "cli_common.h"
 #include "commands.h"
 #include "data/preprocess.h"

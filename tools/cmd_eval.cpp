@@ -3,11 +3,12 @@
 
 #include "cli_common.h"
 #include "commands.h"
-#include "export/engine_agreement.h"
-#include "export/int_graph_backbone.h"
+#include "export/engine/engine_agreement.h"
+#include "export/engine/int_graph_runner.h"
 #include "train/checkpoint.h"
 #include "train/quant_diagnostics.h"
-#include "train/trainer.h"
+#include "train/device.h"
+#include "train/evaluation.h"
 #include "util/fs.h"
 #include "util/cpus.h"
 
@@ -76,7 +77,7 @@ ModelRun run_model(const cxxopts::ParseResult& r) {
   OrientationBins bins(m.loaded.meta.model.ori_bins);
   BackboneFn backbone;  // torch: evaluate()'s own (exact for a quantized checkpoint)
   if (engine == Engine::Integer) {
-    auto integer = std::make_shared<IntGraphBackbone>(*m.loaded.model);
+    auto integer = std::make_shared<IntGraphRunner>(*m.loaded.model);
     backbone = [integer](const torch::Tensor& images) { return integer->features(images); };
   }
   ModelRun run;

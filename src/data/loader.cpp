@@ -14,7 +14,7 @@
 #include "util/cpus.h"
 #include "util/error.h"
 #include "util/random.h"
-#include "util/shared_cpus.h"
+#include "util/load_governor.h"
 
 namespace sq {
 
@@ -193,7 +193,7 @@ void DataLoader::start_epoch(int epoch) { impl_->start(epoch); }
 
 bool DataLoader::next(Batch& out) {
   // Between batches no parallel region runs on the consuming thread: where the threads
-  // follow the other processes' use of the CPUs (util/shared_cpus.h).
+  // follow the other processes' use of the CPUs (util/load_governor.h).
   adapt_threads();
   Impl& m = *impl_;
   if (m.epoch < 0) m.start(0);

@@ -8,16 +8,16 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/from_model.h"
+#include "export/ir/from_model.h"
 #include "export/hls/codegen.h"
 #include "export/rtl/codegen.h"
-#include "export/hls/finn_config.h"
+#include "export/finn/folding_config.h"
 #include "export/finn/build_script.h"
 #include "export/finn/streamlined_model.h"
 #include "export/dataflow/units.h"
-#include "export/int_format.h"
-#include "export/passes.h"
-#include "export/qonnx.h"
+#include "export/formats/int_format.h"
+#include "export/ir/passes.h"
+#include "export/formats/qonnx.h"
 #include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
 #include "util/checksum.h"

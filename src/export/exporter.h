@@ -1,7 +1,7 @@
 // `spacequant export`: checkpoint -> export graph -> passes -> each requested format,
 // written into a directory that appears whole or not at all (util/fs.h StagedDir):
-//   DIR/model.onnx      --format qonnx (export/qonnx.h)
-//   DIR/int/            --format int: graph.json + .npy arrays (export/int_format.h)
+//   DIR/model.onnx      --format qonnx (export/formats/qonnx.h)
+//   DIR/int/            --format int: graph.json + .npy arrays (export/formats/int_format.h)
 //   DIR/hls/            --format hls (with int/, which csim compares against):
 //                       folding.json (the folding by unit), folding.md (per-unit cycles
 //                       and resources, totals against the board, FIFOs)
@@ -15,7 +15,7 @@
 //                       input, no input Quant: what FINN's ConvertQONNXtoFINN takes),
 //                       model_streamlined.onnx (the integer graph in FINN's streamlined
 //                       form: export/finn/streamlined_model.h), folding_config.json (FINN's
-//                       node names; export/hls/finn_config.h) and build.py (FINN's
+//                       node names; export/finn/folding_config.h) and build.py (FINN's
 //                       build_dataflow for them: export/finn/build_script.h)
 //   DIR/export.json     what was exported: checkpoint, bit widths, formats, files
 #pragma once
@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "export/graph.h"
+#include "export/ir/graph.h"
 #include "export/dataflow/fifo_sim.h"
 #include "export/dataflow/folding.h"
 

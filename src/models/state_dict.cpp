@@ -6,7 +6,7 @@
 
 #include <sstream>
 
-#include "models/torch_save.h"
+#include "io/torch_save.h"
 #include "util/error.h"
 
 namespace sq {

@@ -47,8 +47,8 @@ ActQuantizerImpl& projection_output_quantizer(ModuleIndex& idx, const std::vecto
 // The quantized backbone's dataflow, written once: which value goes through which
 // quantizer, conv and add, in order. Values are named as the export graph names them:
 // a quantizer's module name, ".proj" for a residual block's shared quantizer on its
-// projection output, "features.N.add". The exact evaluation (quant/exact_backbone.h)
-// and the export graph (export/from_model.h) are two walkers of it.
+// projection output, "features.N.add". The exact evaluation (quant/exact_evaluator.h)
+// and the export graph (export/ir/from_model.h) are two walkers of it.
 class BackboneWalker {
  public:
   virtual ~BackboneWalker() = default;

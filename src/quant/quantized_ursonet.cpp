@@ -2,7 +2,7 @@
 
 #include <torch/torch.h>
 
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "util/error.h"
 
 namespace sq {

@@ -1,5 +1,5 @@
 // Quantization wraps the model: a Mobile-URSONet whose backbone is the quantized twin of
-// a bit-width config (quant/quant_backbone.h) under torchvision's names, built through
+// a bit-width config (quant/quant_modules.h) under torchvision's names, built through
 // the model's backbone hooks (BackboneParts); the bit widths travel with the model as
 // its variant, so a checkpoint, the export and the sweep read them back from it.
 #pragma once

@@ -3,8 +3,8 @@
 //   out_c = clamp(round((acc * a_c + b_c) / out_scale), range),
 // in float64 with exactly this order of operations and no fused multiply-add (this
 // file's .cpp is compiled with -ffp-contract=off). This is the definition of a
-// quantized layer's output codes: the exact evaluation (quant/exact_backbone.h) applies
-// it, export turns it into MultiThreshold thresholds (export/thresholds.h) by bisection
+// quantized layer's output codes: the exact evaluation (quant/exact_evaluator.h) applies
+// it, export turns it into MultiThreshold thresholds (export/ir/thresholds.h) by bisection
 // on apply_one, and both therefore agree on every integer accumulator.
 //
 // Rounding, everywhere in spacequant (fake quantizers, this requantizer, the input

@@ -23,6 +23,7 @@
 #include "train/checkpoint.h"
 #include "train/divergence.h"
 #include "train/distributed.h"
+#include "train/evaluation.h"
 #include "util/chart.h"
 #include "util/error.h"
 #include "util/fs.h"

@@ -7,11 +7,14 @@
 
 #include "quant/fake_quant.h"
 #include "quant/module_index.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "quant/weight_quantizer.h"
 #include "train/checkpoint.h"
 #include "train/loss.h"
+#include "train/device.h"
+#include "train/evaluation.h"
+#include "train/initialization.h"
 #include "train/trainer.h"
 #include "util/error.h"
 

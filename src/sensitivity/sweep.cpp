@@ -13,7 +13,7 @@
 #include "train/checkpoint.h"
 #include "train/distributed.h"
 #include "train/divergence.h"
-#include "util/cpu_share.h"
+#include "util/shard_registry.h"
 #include "util/cpus.h"
 #include "util/error.h"
 #include "util/fs.h"
@@ -228,8 +228,8 @@ SweepSummary run_sweep(const SweepConfig& c) {
   }
   if (writer) fs::create_directories(c.out);
   // Shards started together on one node divide its CPUs (rank 0 of each registers).
-  std::unique_ptr<CpuShare> share;
-  if (writer) share = std::make_unique<CpuShare>(join_path(c.out, ".cpu-share"));
+  std::unique_ptr<ShardRegistry> share;
+  if (writer) share = std::make_unique<ShardRegistry>(join_path(c.out, ".cpu-share"));
   const auto take_share = [&] {
     const int n = share ? share->sharers() : 1;
     const ThreadChoice t = set_threads(c.train.threads, n * dist.env().local_world_size);

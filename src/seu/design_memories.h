@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "export/graph.h"
+#include "export/ir/graph.h"
 #include "export/dataflow/folding.h"
 
 namespace sq {

@@ -22,8 +22,8 @@
 #include <string>
 #include <vector>
 
-#include "export/fast_int_graph_engine.h"
-#include "export/graph.h"
+#include "export/engine/fast_int_graph_engine.h"
+#include "export/ir/graph.h"
 #include "seu/design_memories.h"
 
 namespace sq {

@@ -5,7 +5,7 @@
 #include <cmath>
 
 #include "train/metrics.h"
-#include "train/trainer.h"
+#include "train/evaluation.h"
 #include "util/error.h"
 
 namespace sq {

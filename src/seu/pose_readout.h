@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "data/pose.h"
-#include "export/graph.h"
+#include "export/ir/graph.h"
 #include "train/orientation.h"
 
 namespace sq {

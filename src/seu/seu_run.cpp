@@ -9,14 +9,14 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/export_split.h"
+#include "export/engine/export_split.h"
 #include "export/dataflow/units.h"
-#include "export/int_format.h"
+#include "export/formats/int_format.h"
 #include "seu/fault_simulator.h"
 #include "seu/pose_readout.h"
 #include "seu/seu_report.h"
 #include "util/error.h"
-#include "train/trainer.h"
+#include "train/evaluation.h"
 #include "util/fs.h"
 #include "util/strings.h"
 

@@ -10,7 +10,7 @@
 #include <thread>
 
 #include "codesign/codesign.h"
-#include "export/engine_agreement.h"
+#include "export/engine/engine_agreement.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "sensitivity/ranking.h"

@@ -14,8 +14,8 @@
 #include "export/dataflow/cost_model.h"
 #include "export/hls/csim.h"
 #include "export/rtl/rtlsim.h"
-#include "export/engine_agreement.h"
-#include "export/int_graph_backbone.h"
+#include "export/engine/engine_agreement.h"
+#include "export/engine/int_graph_runner.h"
 #include "models/layer_table.h"
 #include "quant/bitwidth_config.h"
 #include "quant/fpga_spacepose_format.h"
@@ -29,11 +29,12 @@
 #include "study/report.h"
 #include "train/checkpoint.h"
 #include "train/quant_diagnostics.h"
+#include "train/evaluation.h"
 #include "train/trainer.h"
 #include "util/error.h"
 #include "util/json_number.h"
 #include "util/fs.h"
-#include "util/shared_cpus.h"
+#include "util/load_governor.h"
 
 namespace sq {
 
@@ -369,7 +370,7 @@ void eval_stage(const StudyConfig& c, const StudyPaths& p) {
   for (const auto& [name, run] : runs)
     rows.push_back(metrics_row(name, p.best(run), "torch", evaluate_model(c, p.best(run))));
   LoadedCheckpoint loaded = load_checkpoint(p.best("allocated"));
-  auto integer = std::make_shared<IntGraphBackbone>(*loaded.model);
+  auto integer = std::make_shared<IntGraphRunner>(*loaded.model);
   rows.push_back(metrics_row("allocated, integer engine", p.best("allocated"), "int",
                              evaluate_model(c, p.best("allocated"),
                                                  [integer](const torch::Tensor& x) { return integer->features(x); })));

@@ -6,8 +6,8 @@
 #include <tuple>
 
 #include "models/state_dict.h"
-#include "models/torch_save.h"
-#include "quant/quant_backbone.h"
+#include "io/torch_save.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "util/checksum.h"
 #include "util/error.h"

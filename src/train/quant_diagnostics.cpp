@@ -12,7 +12,7 @@
 
 #include "quant/code_trace.h"
 #include "quant/module_index.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "train/divergence.h"
 #include "util/error.h"
 

@@ -12,12 +12,14 @@
 #include <optional>
 #include <sstream>
 
-#include "quant/exact_backbone.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
-#include "train/divergence.h"
+#include "train/device.h"
 #include "train/distributed.h"
+#include "train/divergence.h"
+#include "train/evaluation.h"
+#include "train/initialization.h"
 #include "train/loss.h"
 #include "train/quant_diagnostics.h"
 #include "util/cpus.h"
@@ -100,19 +102,6 @@ double learning_rate_at(const TrainConfig& c, int epoch) {
   for (int m : milestone_epochs(c))
     if (epoch >= m) lr *= c.gamma;
   return lr;
-}
-
-torch::Device parse_device(const std::string& name) {
-  torch::Device d(torch::kCPU);
-  try {
-    d = torch::Device(name);
-  } catch (const c10::Error&) {
-    SQ_FAIL("--device '" << name << "' is not a device; allowed: cpu, cuda, cuda:N");
-  }
-  SQ_CHECK(!d.is_cuda() || torch::cuda::is_available(),
-           "--device " << name << ": this libtorch build has no usable CUDA device"
-                       << " (build against an official CUDA libtorch with -DCMAKE_PREFIX_PATH=...)");
-  return d;
 }
 
 namespace {
@@ -210,151 +199,7 @@ std::unique_ptr<torch::optim::SGD> make_optimizer(MobileURSONet& model, const Tr
 
 }  // namespace
 
-Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i) {
-  auto qa = q[i].to(torch::kFloat64).contiguous();
-  auto ta = t[i].to(torch::kFloat64).contiguous();
-  const double* qp = qa.data_ptr<double>();
-  const double* tp = ta.data_ptr<double>();
-  Pose p;
-  p.q = Eigen::Quaterniond(qp[0], qp[1], qp[2], qp[3]);
-  p.t = Eigen::Vector3d(tp[0], tp[1], tp[2]);
-  return p;
-}
 
-
-bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which) {
-  torch::NoGradGuard g;
-  const bool same_bits = model_bits(*dst).to_json() == model_bits(*src).to_json();
-  const bool with_quantizers =
-      dst->quantized() && src->quantized() && (which == QuantizerStates::Always || same_bits);
-  auto copy = [&](torch::OrderedDict<std::string, torch::Tensor> to,
-                  const torch::OrderedDict<std::string, torch::Tensor>& from) {
-    for (auto& t : to) {
-      if (is_quantizer_state(t.key()) && !with_quantizers) continue;
-      const auto* s = from.find(t.key());
-      SQ_CHECK(s != nullptr, "--init '" << src_path << "' has no '" << t.key() << "'");
-      SQ_CHECK(s->sizes() == t.value().sizes(), "--init '" << src_path << "': '" << t.key() << "' has shape "
-                                                           << s->sizes() << ", the model wants " << t.value().sizes());
-      t.value().copy_(*s);
-    }
-  };
-  copy(dst->named_parameters(true), src->named_parameters(true));
-  copy(dst->named_buffers(true), src->named_buffers(true));
-  return with_quantizers;
-}
-
-// ---------------------------------------------------------------- evaluation
-
-namespace {
-
-MetricsAccumulator accumulate_metrics(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                                      const torch::Device& device, std::vector<Prediction>* predictions,
-                                      const BackboneFn& backbone) {
-  torch::NoGradGuard no_grad;
-  model->eval();
-  // A quantized model is evaluated by its one exact definition, never by the fake-quant
-  // forward (quant/exact_backbone.h): what the integer graph and the FPGA compute.
-  std::unique_ptr<ExactBackbone> exact;
-  if (!backbone && model->quantized()) exact = std::make_unique<ExactBackbone>(*model);
-  MetricsAccumulator acc;
-  loader.start_epoch(0);
-  Batch b;
-  while (loader.next(b)) {
-    const auto images = b.images.to(device);
-    auto [logits, pos] =
-        model->heads(backbone ? backbone(images) : exact ? exact->features(images) : model->backbone(images));
-    auto q_pred = bins.decode(logits.to(torch::kCPU));
-    auto t_pred = pos.to(torch::kCPU);
-    for (int64_t i = 0; i < q_pred.size(0); ++i) {
-      Pose pred = pose_from_row(q_pred, t_pred, i);
-      if (predictions) predictions->push_back({b.filenames[i], pred});
-      // Unlabeled rows carry a zero quaternion; they are predicted, not scored.
-      if (b.q[i].abs().sum().item<double>() > 0) acc.add(pred, pose_from_row(b.q, b.t, i));
-    }
-  }
-  return acc;
-}
-
-}  // namespace
-
-PoseMetrics evaluate_checkpoint(const std::string& path, const std::vector<Sample>& samples, const Camera& camera,
-                                const CheckpointEvalOptions& how, std::vector<Prediction>* predictions,
-                                const BackboneFn& backbone) {
-  LoadedCheckpoint loaded = load_checkpoint(path);
-  LoaderOptions lo;
-  lo.batch_size = how.batch;
-  lo.image_size = ImageSize{loaded.meta.model.image_h, loaded.meta.model.image_w};
-  lo.workers = how.workers;
-  DataLoader loader(samples, camera, lo);
-  const torch::Device device = parse_device(how.device);
-  loaded.model->to(device);
-  return evaluate(loaded.model, loader, OrientationBins(loaded.meta.model.ori_bins), device, predictions, backbone);
-}
-
-PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions, const BackboneFn& backbone) {
-  return accumulate_metrics(model, loader, bins, device, predictions, backbone).result();
-}
-
-int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device,
-                         Calibration how) {
-  torch::NoGradGuard no_grad;
-  // Training mode: the scales must fit what the quantizers see while training (batch
-  // statistics), not the running statistics, which lag behind in a short float run and
-  // would leave most activations clipped (and batch norm dividing by tiny variances).
-  // The running statistics themselves are restored afterwards.
-  std::vector<torch::Tensor> saved;
-  for (const auto& b : model->buffers(true)) saved.push_back(b.clone());
-  model->train();
-  start_calibration(*model, how);
-  loader.start_epoch(0);
-  Batch b;
-  for (int i = 0; i < steps && loader.next(b); ++i) model->forward(b.images.to(device));
-  const int n = finish_calibration(*model);
-  auto buffers = model->buffers(true);
-  for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved[i]);
-  return n;
-}
-
-ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train) {
-  SQ_CHECK(!train.empty(), "constant predictor: no training samples");
-  ConstantPredictor p;
-  p.pose.t.setZero();
-  for (const auto& s : train) p.pose.t += s.pose.t;
-  p.pose.t /= static_cast<double>(train.size());
-  // Best training attitude under the mean geodesic error (subsampled for big sets).
-  const size_t nc = std::min<size_t>(train.size(), 600), ne = std::min<size_t>(train.size(), 4000);
-  double best = 1e300;
-  for (size_t ci = 0; ci < nc; ++ci) {
-    const auto& cand = train[ci * train.size() / nc].pose.q;
-    double sum = 0;
-    for (size_t ei = 0; ei < ne; ++ei) sum += quat_angle(cand, train[ei * train.size() / ne].pose.q);
-    if (sum < best) {
-      best = sum;
-      p.pose.q = cand;
-    }
-  }
-  return p;
-}
-
-PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Sample>& samples) {
-  MetricsAccumulator acc;
-  for (const auto& s : samples)
-    if (s.has_label) acc.add(p.pose, s.pose);
-  return acc.result();
-}
-
-std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
-                                      const std::string& split) {
-  if (split == "test") return ds.test;
-  if (split == "real_test") return ds.real_test;
-  SQ_CHECK(split == "val" || split == "train", "--split '" << split << "': allowed: val, train, test, real_test");
-  const std::string split_json = (fs::path(checkpoint_path).parent_path() / "split.json").string();
-  Split s = file_exists(split_json) ? split_from_json(read_json_file(split_json), ds, split_json) : make_split(ds);
-  return split == "val" ? s.val : s.train;
-}
-
-// ---------------------------------------------------------------- training
 
 namespace {
 
@@ -406,23 +251,24 @@ double fault_lr_factor(const std::string& out) {
   return out.find(text.substr(0, eq)) != std::string::npos ? factor : 1.0;
 }
 
-TrainResult train_once(const TrainConfig& requested) {
-  Distributed& dist = Distributed::instance({requested.dist_backend, requested.dist_timeout}, requested.device);
-  const bool writer = dist.rank() == 0;  // rank 0 alone writes the run directory
-  // The ranks on one node (torchrun --nproc_per_node, srun tasks) share its CPUs, with
-  // the other jobs' processes the caller counted (sweep shards).
-  const int sharers = dist.env().local_world_size * std::max(1, requested.cpu_sharers);
-  const ThreadChoice threads = set_threads(requested.threads, sharers);
-  TrainConfig c = requested;
-  const std::string config_path = join_path(c.out, "config.json");
-  const std::string split_path = join_path(c.out, "split.json");
-  const std::string last_path = join_path(c.out, "last.pt");
-  const std::string best_path = join_path(c.out, "best.pt");
+// The files of a run directory.
+struct RunPaths {
+  std::string config, split, last, best, metrics;
+  explicit RunPaths(const std::string& out)
+      : config(join_path(out, "config.json")),
+        split(join_path(out, "split.json")),
+        last(join_path(out, "last.pt")),
+        best(join_path(out, "best.pt")),
+        metrics(join_path(out, "metrics.csv")) {}
+};
 
+// The run's configuration: the flags, or on --resume the run's own config.json with only
+// how it runs (threads, device, stop, the collective's settings) taken from the flags.
+TrainConfig run_config(const TrainConfig& requested, const RunPaths& paths, const Distributed& dist) {
+  TrainConfig c = requested;
   if (c.resume) {
-    SQ_CHECK(file_exists(last_path), "--resume: '" << last_path << "' does not exist (nothing to resume)");
-    // The run's own config wins; only how it runs (threads, device, stop) comes from the flags.
-    c = train_config_from_json(read_json_file(config_path), config_path);
+    SQ_CHECK(file_exists(paths.last), "--resume: '" << paths.last << "' does not exist (nothing to resume)");
+    c = train_config_from_json(read_json_file(paths.config), paths.config);
     c.out = requested.out;
     c.resume = true;
     c.threads = requested.threads;
@@ -440,74 +286,97 @@ TrainResult train_once(const TrainConfig& requested) {
     c.world_size = dist.world_size();
   }
   check_config(c);
-  // One GPU per process: "cuda" under torchrun / srun means this rank's local GPU.
-  const torch::Device device =
-      parse_device(dist.active() && c.device == "cuda" ? "cuda:" + std::to_string(dist.env().local_rank) : c.device);
+  return c;
+}
 
-  const Dataset ds = open_dataset(c.data);
-  // Every input is read before anything is written, so a bad one leaves --out as it was.
-  std::optional<BitWidthConfig> bits;
-  if (!c.resume) bits = BitWidthConfig::load(c.bits, LayerTable::build(c.model));
-  LoadedCheckpoint init;
+// What a new run reads before it writes anything, so that a bad input leaves --out as it was.
+struct RunInputs {
+  Dataset ds;
+  std::optional<BitWidthConfig> bits;  // a new run's bit widths (a resumed run's are in last.pt)
+  LoadedCheckpoint init;               // --init of a new run
+};
+
+RunInputs read_inputs(const TrainConfig& c) {
+  RunInputs in;
+  in.ds = open_dataset(c.data);
+  if (!c.resume) in.bits = BitWidthConfig::load(c.bits, LayerTable::build(c.model));
   if (!c.init.empty() && !c.resume) {
-    init = load_checkpoint(c.init);
-    SQ_CHECK(init.meta.model.width_mult == c.model.width_mult && init.meta.model.ori_bins == c.model.ori_bins,
-             "--init '" << c.init << "' has width " << init.meta.model.width_mult << " and " << init.meta.model.ori_bins
-                        << " ori bins; this run wants width " << c.model.width_mult << " and "
-                        << c.model.ori_bins);
+    in.init = load_checkpoint(c.init);
+    SQ_CHECK(in.init.meta.model.width_mult == c.model.width_mult && in.init.meta.model.ori_bins == c.model.ori_bins,
+             "--init '" << c.init << "' has width " << in.init.meta.model.width_mult << " and "
+                        << in.init.meta.model.ori_bins << " ori bins; this run wants width " << c.model.width_mult
+                        << " and " << c.model.ori_bins);
   }
+  return in;
+}
+
+// The run's split: on --resume its split.json; else seeded (or --split-file), written
+// with config.json into a fresh run directory by the writing rank.
+Split run_split(const TrainConfig& c, const Dataset& ds, const RunPaths& paths, bool writer,
+                const Distributed& dist) {
   Split split;
   if (c.resume) {
-    split = split_from_json(read_json_file(split_path), ds, split_path);
+    split = split_from_json(read_json_file(paths.split), ds, paths.split);
   } else {
     if (writer) prepare_output_dir(c.out, c.force, "run directory");
     split = c.split_file.empty() ? make_split(ds, c.split_seed ? c.split_seed : c.seed)
                                  : split_from_json(read_json_file(c.split_file), ds, c.split_file);
     if (writer) {
-      write_json_atomic(config_path, train_config_to_json(c));
-      write_json_atomic(split_path, split_to_json(split));
+      write_json_atomic(paths.config, train_config_to_json(c));
+      write_json_atomic(paths.split, split_to_json(split));
     }
   }
-  c.lr *= fault_lr_factor(c.out);  // after config.json: it records the run's own learning rate
   SQ_CHECK(!split.train.empty() && !split.val.empty(),
            "dataset '" << c.data << "': the split has " << split.train.size() << " training and "
                        << split.val.size() << " validation images; both must be non-empty");
   SQ_CHECK(split.train.size() >= static_cast<size_t>(c.batch) * dist.world_size(),
            "dataset '" << c.data << "': " << split.train.size() << " training images are fewer than one global batch ("
                        << dist.world_size() << " processes x --batch " << c.batch << ")");
+  return split;
+}
 
+// The model a run starts from: last.pt on --resume (bit widths included), else a new
+// model at the run's bit widths with --init's weights. `scales_ready`: its activation
+// scales need no calibration (Float32, resumed, or copied from --init).
+struct StartedModel {
+  MobileURSONet model{nullptr};
+  LoadedCheckpoint last;  // on --resume
+  bool scales_ready = false;
+};
+
+StartedModel start_model(const TrainConfig& c, RunInputs& in, const RunPaths& paths) {
   torch::manual_seed(c.seed);
-  // On --resume the model (bit widths included) comes from last.pt.
-  LoadedCheckpoint last;
-  if (c.resume) last = load_checkpoint(last_path);
-  MobileURSONet model = c.resume ? last.model : make_ursonet(c.model, *bits);
-  bool scales_ready = !model->quantized() || c.resume;
-  if (!c.init.empty() && !c.resume) {
-    scales_ready = copy_weights(model, init.model, c.init, QuantizerStates::IfSameBits) || scales_ready;
-  }
-  model->to(device);
-  // DDP's start: every rank holds rank 0's parameters and buffers.
-  dist.broadcast(model_state(model), 0, "parameter broadcast");
+  StartedModel s;
+  if (c.resume) s.last = load_checkpoint(paths.last);
+  s.model = c.resume ? s.last.model : make_ursonet(c.model, *in.bits);
+  s.scales_ready = !s.model->quantized() || c.resume;
+  if (!c.init.empty() && !c.resume)
+    s.scales_ready = copy_weights(s.model, in.init.model, c.init, QuantizerStates::IfSameBits) || s.scales_ready;
+  return s;
+}
 
-  auto optimizer_ptr = make_optimizer(model, c);
-  torch::optim::SGD& optimizer = *optimizer_ptr;
-  TrainResult result;
-  int start_epoch = 0;
-  if (c.resume) {
-    load_optimizer_state(last_path, optimizer);
-    start_epoch = last.meta.epoch;
-    for (const auto& r : last.meta.train_state.at("history")) result.history.push_back(record_from_json(r));
-    result.best_epoch = last.meta.train_state.value("best_epoch", 0);
-    for (const auto& r : result.history)
-      if (r.epoch == result.best_epoch) result.best = r.val;
-    std::fprintf(stderr, "resuming '%s' after epoch %d of %d\n", c.out.c_str(), start_epoch, c.epochs);
-  }
+// On --resume: the optimizer's state, the history and the best epoch from last.pt; returns
+// the epoch to start at.
+int restore_progress(const TrainConfig& c, const StartedModel& s, const RunPaths& paths, torch::optim::SGD& optimizer,
+                     TrainResult& result) {
+  if (!c.resume) return 0;
+  load_optimizer_state(paths.last, optimizer);
+  for (const auto& r : s.last.meta.train_state.at("history")) result.history.push_back(record_from_json(r));
+  result.best_epoch = s.last.meta.train_state.value("best_epoch", 0);
+  for (const auto& r : result.history)
+    if (r.epoch == result.best_epoch) result.best = r.val;
+  std::fprintf(stderr, "resuming '%s' after epoch %d of %d\n", c.out.c_str(), s.last.meta.epoch, c.epochs);
+  return s.last.meta.epoch;
+}
 
-  c.workers = choose_workers(c.workers, sharers);
-  if (writer)
-    std::fprintf(stderr, "threads: %s, loader workers %d\n", describe(threads).c_str(), c.workers);
+// The loaders of a run: this rank's shard of the shuffled, augmented training batches;
+// the whole validation set (the quantizers' health checks) and this rank's share of it
+// (the validation metrics, summed over the ranks).
+struct RunLoaders {
+  DataLoader train, val, val_share;
+};
 
-  OrientationBins bins(c.model.ori_bins, c.ori_smooth);
+RunLoaders make_loaders(const TrainConfig& c, const Split& split, const Dataset& ds, const Distributed& dist) {
   LoaderOptions train_opts = loader_options(c.model, c.batch, c.workers, c.seed);
   train_opts.shuffle = true;
   train_opts.augment = c.augment;
@@ -515,100 +384,177 @@ TrainResult train_once(const TrainConfig& requested) {
   train_opts.drop_last = dist.active() || split.train.size() > static_cast<size_t>(c.batch);
   train_opts.shard = dist.rank();
   train_opts.shards = dist.world_size();
-  DataLoader train_loader(split.train, ds.camera, train_opts);
-  DataLoader val_loader(split.val, ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
-  DataLoader val_share(share_of(split.val, dist), ds.camera, loader_options(c.model, c.batch, c.workers, c.seed));
-  if (!scales_ready && c.calib_steps > 0) {
-    // Every rank calibrates on the global batches, so the statistics, hence the scales,
-    // are those of one process with the global batch; rank 0's are then broadcast.
-    const int global_batch = c.batch * dist.world_size();
-    DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, global_batch, c.workers, c.seed));
-    const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device, parse_calibration(c.calibration));
-    dist.broadcast(model_state(model), 0, "calibrated scale broadcast");
-    if (writer) {
-      std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
-                   std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
-      check_quantizers(model, val_loader, device, "after calibration", c.out);
-    }
-  }
-  // Data parallel: the gradient all-reduce and the loss of the global batch.
+  const LoaderOptions eval_opts = loader_options(c.model, c.batch, c.workers, c.seed);
+  return RunLoaders{DataLoader(split.train, ds.camera, train_opts), DataLoader(split.val, ds.camera, eval_opts),
+                    DataLoader(share_of(split.val, dist), ds.camera, eval_opts)};
+}
+
+// QAT: the activation scales from the first global batches. Every rank calibrates on
+// them, so the statistics, hence the scales, are those of one process with the global
+// batch; rank 0's are then broadcast.
+void calibrate_run(MobileURSONet& model, const TrainConfig& c, const Split& split, const Dataset& ds,
+                   RunLoaders& loaders, const torch::Device& device, Distributed& dist, bool writer) {
+  const int global_batch = c.batch * dist.world_size();
+  DataLoader calib_loader(split.train, ds.camera, loader_options(c.model, global_batch, c.workers, c.seed));
+  const int n = calibrate_quantizers(model, calib_loader, c.calib_steps, device, parse_calibration(c.calibration));
+  dist.broadcast(model_state(model), 0, "calibrated scale broadcast");
+  if (!writer) return;
+  std::fprintf(stderr, "calibrated %d activation quantizers over %d batches\n", n,
+               std::min<int>(c.calib_steps, calib_loader.batches_per_epoch()));
+  check_quantizers(model, loaders.val, device, "after calibration", c.out);
+}
+
+// Data parallel: the gradient all-reduce and the sum of the global batch's loss (empty
+// in one process). --sync-bn selects the synchronized batch norm's arithmetic in any
+// world: in one process it is the reference an N-process run reproduces (torch's kernel
+// rounds differently).
+struct DataParallel {
   std::unique_ptr<GradientReducer> reducer;
   CrossProcessSum global_sum;
+};
+
+DataParallel set_up_data_parallel(MobileURSONet& model, const TrainConfig& c, Distributed& dist) {
+  DataParallel dp;
   if (dist.active()) {
-    reducer = std::make_unique<GradientReducer>(dist, model->parameters(true));
-    global_sum = [&dist](const torch::Tensor& t) { return dist.differentiable_sum(t); };
+    dp.reducer = std::make_unique<GradientReducer>(dist, model->parameters(true));
+    dp.global_sum = [&dist](const torch::Tensor& t) { return dist.differentiable_sum(t); };
   }
-  // --sync-bn selects the synchronized batch norm's arithmetic in any world: in one process
-  // it is the reference an N-process run reproduces (torch's kernel rounds differently).
   const CrossProcessSum one_process = [](const torch::Tensor& t) { return t; };
-  if (c.sync_bn) set_batch_norm_sync(*model, global_sum ? global_sum : one_process);
+  if (c.sync_bn) set_batch_norm_sync(*model, dp.global_sum ? dp.global_sum : one_process);
+  return dp;
+}
+
+// The training half of an epoch: the loss summed over its steps and the step count (this
+// rank's). A loss that is not finite throws TrainingDiverged.
+struct EpochLoss {
+  double sum = 0;
+  int64_t steps = 0;
+};
+
+EpochLoss train_epoch(MobileURSONet& model, const TrainConfig& c, int epoch, RunLoaders& loaders,
+                      const OrientationBins& bins, torch::optim::SGD& optimizer, DataParallel& dp,
+                      const torch::Device& device, Distributed& dist, Progress* progress, const RunPaths& paths) {
+  const double lr = learning_rate_at(c, epoch);
+  for (auto& group : optimizer.param_groups()) static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
+  // Rank 0 draws dropout from the stream the checkpoint saves; the other ranks from
+  // their own, reseeded each epoch so that a resumed job draws what it would have.
+  if (dist.rank() > 0) torch::manual_seed(c.seed + 7919ULL * dist.rank() + 1000003ULL * epoch);
+  model->train();
+  loaders.train.start_epoch(epoch);
+  EpochLoss loss_total;
+  Batch b;
+  while (loaders.train.next(b)) {
+    // DDP's broadcast_buffers: rank 0's batch norm statistics (identical with --sync-bn).
+    if (dist.active() && !c.sync_bn) dist.broadcast(model->buffers(true), 0, "buffer broadcast");
+    auto [logits, pos] = model->forward(b.images.to(device));
+    auto labels = bins.soft_labels(b.q).to(device);
+    PoseLoss loss = pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices(), dp.global_sum);
+    const double v = loss.total.item<double>();
+    if (!std::isfinite(v)) {
+      std::ostringstream what;
+      what << "training loss is " << v << " at epoch " << epoch + 1 << ", step " << loss_total.steps + 1
+           << " (batch starting with '" << b.filenames.front() << "'); "
+           << kept_state(file_exists(paths.last) ? paths.last : "") << " (lower --lr or check the data)";
+      throw TrainingDiverged(what.str(), epoch + 1, "loss");
+    }
+    optimizer.zero_grad();
+    loss.total.backward();
+    if (dp.reducer) dp.reducer->finish();
+    optimizer.step();
+    loss_total.sum += v;
+    ++loss_total.steps;
+    if (progress) {
+      char extra[64];
+      std::snprintf(extra, sizeof extra, "loss %.4f", loss_total.sum / loss_total.steps);
+      progress->update(b.images.size(0) * dist.world_size(), extra);
+    }
+  }
+  return loss_total;
+}
+
+// last.pt (and best.pt when the epoch is the best) with the history so far, and metrics.csv.
+void save_epoch(MobileURSONet& model, const TrainConfig& c, int epoch, const TrainResult& result, bool is_best,
+                torch::optim::SGD& optimizer, const RunPaths& paths) {
+  CheckpointMeta meta;
+  meta.model = c.model;
+  meta.bits = model_bits(*model).to_json();
+  meta.epoch = epoch + 1;
+  nlohmann::json history = nlohmann::json::array();
+  for (const auto& r : result.history) history.push_back(metrics_record(r));
+  meta.train_state = {{"history", history},
+                      {"best_epoch", result.best_epoch},
+                      {"split_seed", c.split_seed ? c.split_seed : c.seed},
+                      {"world_size", c.world_size}};
+  write_metrics_csv(paths.metrics, result.history);
+  save_checkpoint(paths.last, model, meta, &optimizer);
+  if (is_best) copy_file_atomic(paths.last, paths.best);
+}
+
+TrainResult train_once(const TrainConfig& requested) {
+  Distributed& dist = Distributed::instance({requested.dist_backend, requested.dist_timeout}, requested.device);
+  const bool writer = dist.rank() == 0;  // rank 0 alone writes the run directory
+  // The ranks on one node (torchrun --nproc_per_node, srun tasks) share its CPUs, with
+  // the other jobs' processes the caller counted (sweep shards).
+  const int sharers = dist.env().local_world_size * std::max(1, requested.cpu_sharers);
+  const ThreadChoice threads = set_threads(requested.threads, sharers);
+  const RunPaths paths(requested.out);
+  TrainConfig c = run_config(requested, paths, dist);
+  // One GPU per process: "cuda" under torchrun / srun means this rank's local GPU.
+  const torch::Device device =
+      parse_device(dist.active() && c.device == "cuda" ? "cuda:" + std::to_string(dist.env().local_rank) : c.device);
+
+  RunInputs inputs = read_inputs(c);
+  const Split split = run_split(c, inputs.ds, paths, writer, dist);
+  c.lr *= fault_lr_factor(c.out);  // after config.json: it records the run's own learning rate
+
+  StartedModel started = start_model(c, inputs, paths);
+  MobileURSONet model = started.model;
+  model->to(device);
+  // DDP's start: every rank holds rank 0's parameters and buffers.
+  dist.broadcast(model_state(model), 0, "parameter broadcast");
+  auto optimizer_ptr = make_optimizer(model, c);
+  torch::optim::SGD& optimizer = *optimizer_ptr;
+  TrainResult result;
+  const int start_epoch = restore_progress(c, started, paths, optimizer, result);
+
+  c.workers = choose_workers(c.workers, sharers);
+  if (writer) std::fprintf(stderr, "threads: %s, loader workers %d\n", describe(threads).c_str(), c.workers);
+  const OrientationBins bins(c.model.ori_bins, c.ori_smooth);
+  RunLoaders loaders = make_loaders(c, split, inputs.ds, dist);
+  if (!started.scales_ready && c.calib_steps > 0)
+    calibrate_run(model, c, split, inputs.ds, loaders, device, dist, writer);
+  DataParallel dp = set_up_data_parallel(model, c, dist);
 
   const int last_epoch = c.stop_after > 0 ? std::min(c.epochs, c.stop_after) : c.epochs;
   for (int epoch = start_epoch; epoch < last_epoch; ++epoch) {
     const auto t0 = std::chrono::steady_clock::now();
-    const double lr = learning_rate_at(c, epoch);
-    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
-
-    // Rank 0 draws dropout from the stream the checkpoint saves; the other ranks from
-    // their own, reseeded each epoch so that a resumed job draws what it would have.
-    if (dist.rank() > 0) torch::manual_seed(c.seed + 7919ULL * dist.rank() + 1000003ULL * epoch);
-    model->train();
-    train_loader.start_epoch(epoch);
     std::unique_ptr<Progress> progress;
     if (writer)
       progress = std::make_unique<Progress>("epoch " + std::to_string(epoch + 1) + "/" + std::to_string(c.epochs),
-                                            train_loader.batches_per_epoch() * c.batch * dist.world_size(), "img");
-    double loss_sum = 0;
-    int64_t steps = 0;
-    const double wait_before = reducer ? reducer->wait_seconds() : 0.0;
-    Batch b;
-    while (train_loader.next(b)) {
-      // DDP's broadcast_buffers: rank 0's batch norm statistics (identical with --sync-bn).
-      if (dist.active() && !c.sync_bn) dist.broadcast(model->buffers(true), 0, "buffer broadcast");
-      auto [logits, pos] = model->forward(b.images.to(device));
-      auto labels = bins.soft_labels(b.q).to(device);
-      PoseLoss loss =
-          pose_loss(logits, labels, pos, b.t.to(device), c.beta, bins.usable_indices(), global_sum);
-      const double v = loss.total.item<double>();
-      if (!std::isfinite(v)) {
-        std::ostringstream what;
-        what << "training loss is " << v << " at epoch " << epoch + 1 << ", step " << steps + 1
-             << " (batch starting with '" << b.filenames.front() << "'); "
-             << kept_state(file_exists(last_path) ? last_path : "") << " (lower --lr or check the data)";
-        throw TrainingDiverged(what.str(), epoch + 1, "loss");
-      }
-      optimizer.zero_grad();
-      loss.total.backward();
-      if (reducer) reducer->finish();
-      optimizer.step();
-      loss_sum += v;
-      ++steps;
-      if (progress) {
-        char extra[64];
-        std::snprintf(extra, sizeof extra, "loss %.4f", loss_sum / steps);
-        progress->update(b.images.size(0) * dist.world_size(), extra);
-      }
-    }
+                                            loaders.train.batches_per_epoch() * c.batch * dist.world_size(), "img");
+    const double wait_before = dp.reducer ? dp.reducer->wait_seconds() : 0.0;
+    const EpochLoss loss = train_epoch(model, c, epoch, loaders, bins, optimizer, dp, device, dist, progress.get(), paths);
     const double train_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
     EpochRecord rec;
     rec.epoch = epoch + 1;
-    rec.lr = lr;
-    const auto loss_sums = dist.all_reduce_sum({loss_sum, static_cast<double>(steps)}, "training loss sum");
+    rec.lr = learning_rate_at(c, epoch);
+    const auto loss_sums = dist.all_reduce_sum({loss.sum, static_cast<double>(loss.steps)}, "training loss sum");
     rec.train_loss = loss_sums[1] > 0 ? loss_sums[0] / loss_sums[1] : 0.0;
     rec.val = MetricsAccumulator::from_sums(
-                  dist.all_reduce_sum(accumulate_metrics(model, val_share, bins, device, nullptr, {}).sums(),
+                  dist.all_reduce_sum(accumulate_metrics(model, loaders.val_share, bins, device).sums(),
                                       "validation metric sums"))
                   .result();
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    result.images_per_second = train_seconds > 0 ? steps * c.batch * dist.world_size() / train_seconds : 0.0;
-    if (reducer && steps > 0) {
-      result.allreduce_bytes_per_step = reducer->bytes_per_step();
-      result.allreduce_buckets = reducer->buckets();
-      result.allreduce_wait_ms_per_step = 1000.0 * (reducer->wait_seconds() - wait_before) / steps;
+    result.images_per_second = train_seconds > 0 ? loss.steps * c.batch * dist.world_size() / train_seconds : 0.0;
+    if (dp.reducer && loss.steps > 0) {
+      result.allreduce_bytes_per_step = dp.reducer->bytes_per_step();
+      result.allreduce_buckets = dp.reducer->buckets();
+      result.allreduce_wait_ms_per_step = 1000.0 * (dp.reducer->wait_seconds() - wait_before) / loss.steps;
     }
     result.history.push_back(rec);
     if (dist.active()) check_ranks_agree(model, dist, "epoch " + std::to_string(rec.epoch));
-    check_trainable_state(model, rec.epoch, file_exists(last_path) ? last_path : "");
+    check_trainable_state(model, rec.epoch, file_exists(paths.last) ? paths.last : "");
     const bool is_best = result.best_epoch == 0 || rec.val.esa_score < result.best.esa_score;
     if (is_best) {
       result.best_epoch = rec.epoch;
@@ -619,26 +565,13 @@ TrainResult train_once(const TrainConfig& requested) {
     std::snprintf(extra, sizeof extra, "loss %.4f | val ESA %.4f e_q %.2f deg e_t %.3f m", rec.train_loss,
                   rec.val.esa_score, rec.val.e_q_deg, rec.val.e_t_m);
     progress->finish(extra);
-    if (reducer)
+    if (dp.reducer)
       std::fprintf(stderr, "data parallel: %d ranks, %.1f img/s, %.2f MB of gradients in %d buckets per step, "
                    "%.1f ms per step waiting for the all-reduce after the backward\n",
                    dist.world_size(), result.images_per_second, result.allreduce_bytes_per_step / 1e6,
                    result.allreduce_buckets, result.allreduce_wait_ms_per_step);
-    check_quantizers(model, val_loader, device, "after epoch " + std::to_string(rec.epoch), c.out);
-
-    CheckpointMeta meta;
-    meta.model = c.model;
-    meta.bits = model_bits(*model).to_json();
-    meta.epoch = epoch + 1;
-    nlohmann::json history = nlohmann::json::array();
-    for (const auto& r : result.history) history.push_back(metrics_record(r));
-    meta.train_state = {{"history", history},
-                        {"best_epoch", result.best_epoch},
-                        {"split_seed", c.split_seed ? c.split_seed : c.seed},
-                        {"world_size", c.world_size}};
-    write_metrics_csv(join_path(c.out, "metrics.csv"), result.history);
-    save_checkpoint(last_path, model, meta, &optimizer);
-    if (is_best) copy_file_atomic(last_path, best_path);
+    check_quantizers(model, loaders.val, device, "after epoch " + std::to_string(rec.epoch), c.out);
+    save_epoch(model, c, epoch, result, is_best, optimizer, paths);
   }
   dist.barrier("end of training");  // rank 0's last checkpoint is on disk when any rank returns
   return result;

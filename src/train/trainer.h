@@ -4,18 +4,13 @@
 #pragma once
 
 #include <cstdint>
-#include <functional>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
 
 #include "data/augment.h"
-#include "data/dataset.h"
-#include "data/loader.h"
 #include "models/ursonet.h"
-#include "quant/act_quantizer.h"
 #include "train/metrics.h"
-#include "train/orientation.h"
 
 namespace sq {
 
@@ -76,8 +71,6 @@ TrainConfig train_config_from_json(const nlohmann::json& j, const std::string& w
 // Milestone epochs of a MultiStepLR schedule; lr at epoch e (0-based).
 std::vector<int> milestone_epochs(const TrainConfig& c);
 double learning_rate_at(const TrainConfig& c, int epoch);
-// "cpu", "cuda", "cuda:1"; errors when the device is unknown or unavailable.
-torch::Device parse_device(const std::string& name);
 
 struct EpochRecord {
   int epoch = 0;  // 1-based
@@ -103,55 +96,5 @@ struct TrainResult {
 // rank 0 alone writes, each rank trains on its shard of each global batch and validates
 // on its share of the validation set, and the metrics are summed over the ranks.
 TrainResult train(const TrainConfig& c);
-
-// Evaluation without augmentation; `predictions` (optional) receives one pose per image.
-// A quantized model's backbone runs its exact evaluation (quant/exact_backbone.h), a
-// Float32 model its forward. `backbone` (optional) replaces either, e.g. by the integer
-// graph (export/int_graph_backbone.h) or the HLS C simulation; the model's float heads run
-// on its output.
-using BackboneFn = std::function<torch::Tensor(const torch::Tensor& images)>;
-PoseMetrics evaluate(MobileURSONet& model, DataLoader& loader, const OrientationBins& bins,
-                     const torch::Device& device, std::vector<Prediction>* predictions = nullptr,
-                     const BackboneFn& backbone = {});
-
-// A checkpoint's evaluate() on `samples` at its own input size and orientation bins,
-// batch, workers and device as given.
-struct CheckpointEvalOptions {
-  int batch = 16;
-  int workers = -1;  // -1: from the process's CPUs
-  std::string device = "cpu";
-};
-PoseMetrics evaluate_checkpoint(const std::string& path, const std::vector<Sample>& samples, const Camera& camera,
-                                const CheckpointEvalOptions& how, std::vector<Prediction>* predictions = nullptr,
-                                const BackboneFn& backbone = {});
-
-// QAT: sets every activation quantizer's scale from the first `steps` batches (float
-// forward, batch norm on batch statistics as in training; the running statistics are
-// left as they were), by `how` (quant/act_quantizer.h). Returns how many.
-int calibrate_quantizers(MobileURSONet& model, DataLoader& loader, int steps, const torch::Device& device,
-                         Calibration how = Calibration::Mse);
-
-// Copies `src`'s weights into `dst` by name (same architecture, any device); everything
-// but quantizer state must be present with the same shape. Quantizer scales are copied
-// when both are quantized and (IfSameBits) the bit widths are equal, or (Always) at any
-// bit widths; returns whether they were. A Float32 dst takes a quantized src's weights.
-enum class QuantizerStates { IfSameBits, Always };
-bool copy_weights(MobileURSONet& dst, MobileURSONet& src, const std::string& src_path, QuantizerStates which);
-
-// The reference every trained model must beat: the mean training position and the
-// training orientation with the least mean angular error to all training orientations.
-struct ConstantPredictor {
-  Pose pose;
-};
-ConstantPredictor fit_constant_predictor(const std::vector<Sample>& train);
-PoseMetrics evaluate_constant(const ConstantPredictor& p, const std::vector<Sample>& samples);
-
-// Row i of q [B, 4] (scalar first) and t [B, 3] (a batch's labels, a head's output) as a Pose.
-Pose pose_from_row(const torch::Tensor& q, const torch::Tensor& t, int64_t i);
-
-// The evaluation split of a checkpoint: the split.json beside it (a run directory) when
-// there is one, else the dataset's deterministic split with the default seed.
-std::vector<Sample> samples_for_split(const Dataset& ds, const std::string& checkpoint_path,
-                                      const std::string& split);
 
 }  // namespace sq

@@ -11,7 +11,7 @@
 
 #include "util/error.h"
 #include "util/fs.h"
-#include "util/shared_cpus.h"
+#include "util/load_governor.h"
 
 namespace sq {
 

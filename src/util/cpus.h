@@ -48,7 +48,7 @@ int choose_workers(int requested, int sharers = 1, const EnvLookup& lookup = pro
 
 // libtorch's intra-op threads: choose_threads(n, sharers).threads (Debian's libtorch
 // starts with one), lowered while other processes use the CPUs when spacequant chose
-// the count (util/shared_cpus.h). Returns the choice.
+// the count (util/load_governor.h). Returns the choice.
 ThreadChoice set_threads(int requested, int sharers = 1);
 
 // The rules' names and the thread count for a user to read: "2 (affinity: ...)".

@@ -1,7 +1,7 @@
 // The kill -9 campaign in small: Float32 training killed three times with SIGKILL (the
 // third the moment a checkpoint is being written), resumed, and its end state (last.pt's
 // weight checksum, metrics.csv less seconds) equal to an uninterrupted run's.
-// scripts/kill_campaign.sh runs the full campaign (README "Reliability").
+// scripts/kill_campaign.sh runs the full campaign (docs/measurements.md, "Kill -9 campaigns").
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -1,4 +1,4 @@
-// The quantized model's one definition (quant/exact_backbone.h) against the export's
+// The quantized model's one definition (quant/exact_evaluator.h) against the export's
 // integer graph: equal on every code of every quantized value over hundreds of images,
 // for int8, the paper's map, binarized layers and a mixed map as allocation writes one;
 // training's fake-quant forward measured against it (allowed to differ, printed); and
@@ -10,11 +10,11 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 
-#include "export/engine_agreement.h"
-#include "export/from_model.h"
-#include "export/int_graph_backbone.h"
-#include "export/passes.h"
-#include "quant/exact_backbone.h"
+#include "export/engine/engine_agreement.h"
+#include "export/ir/from_model.h"
+#include "export/engine/int_graph_runner.h"
+#include "export/ir/passes.h"
+#include "quant/exact_evaluator.h"
 #include "support/quant_models.h"
 
 namespace {
@@ -33,9 +33,9 @@ void expect_exact_equals_integer(const std::string& what, int batches, int batch
   SCOPED_TRACE(what);
   const auto c = small_config();
   auto m = model_for(what, c);
-  const sq::ExactBackbone exact(*m);
-  const sq::IntGraphBackbone integer(*m);
-  const sq::IntGraphBackbone reference(*m, sq::IntegerPath::Reference);
+  const sq::ExactEvaluator exact(*m);
+  const sq::IntGraphRunner integer(*m);
+  const sq::IntGraphRunner reference(*m, sq::IntegerPath::Reference);
   std::vector<sq::CodeDifference> integer_diff, fake_diff;
   int64_t fake_images = 0, images = 0;
   std::vector<torch::Tensor> outputs, positions;
@@ -105,8 +105,8 @@ TEST(ExactEvaluation, InputsOnAndNextToCodeBoundaries) {
   float* p = x.data_ptr<float>();
   for (int64_t i = 0; i < x.numel(); ++i) p[i] = values[(i * 7 + i / per_image) % values.size()];
   sq::CodeTrace te, ti;
-  const sq::QuantTensor e = sq::ExactBackbone(*m).codes(x, &te);
-  const sq::QuantTensor i = sq::IntGraphBackbone(*m).codes(x, &ti);
+  const sq::QuantTensor e = sq::ExactEvaluator(*m).codes(x, &te);
+  const sq::QuantTensor i = sq::IntGraphRunner(*m).codes(x, &ti);
   std::vector<sq::CodeDifference> d;
   sq::accumulate_differences(te, ti, d);
   EXPECT_EQ(sq::total_differing(d), 0);

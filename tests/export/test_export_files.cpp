@@ -15,13 +15,13 @@
 #include <nlohmann/json.hpp>
 
 #include "export/exporter.h"
-#include "export/from_model.h"
-#include "export/int_format.h"
-#include "export/int_graph_backbone.h"
-#include "export/npy.h"
-#include "export/passes.h"
-#include "export/qonnx.h"
-#include "quant/exact_backbone.h"
+#include "export/ir/from_model.h"
+#include "export/formats/int_format.h"
+#include "export/engine/int_graph_runner.h"
+#include "io/npy.h"
+#include "export/ir/passes.h"
+#include "export/formats/qonnx.h"
+#include "quant/exact_evaluator.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"
@@ -190,13 +190,13 @@ TEST(ExportFiles, IntegerGraphFilesLoadBackAndNumpyReadsThem) {
   const sq::ExportGraph g = sq::streamline(sq::build_export_graph(*m));
   const std::string dir = fresh("sq_int_graph");
   sq::write_int_graph(g, dir);
-  const sq::IntGraphBackbone from_files(sq::read_int_graph(dir));
-  const sq::IntGraphBackbone from_model(*m);
+  const sq::IntGraphRunner from_files(sq::read_int_graph(dir));
+  const sq::IntGraphRunner from_model(*m);
   const auto x = pixels(2, c, 4);
   const auto a = from_files.codes(x), b = from_model.codes(x);
   EXPECT_EQ(a.scale, b.scale);
   EXPECT_TRUE(torch::equal(a.codes, b.codes));
-  EXPECT_TRUE(torch::equal(a.codes, sq::ExactBackbone(*m).codes(x).codes));
+  EXPECT_TRUE(torch::equal(a.codes, sq::ExactEvaluator(*m).codes(x).codes));
   const sq::Value& out = from_files.engine().graph().value(g.output);
   EXPECT_EQ(out.type.name(), "UINT4");
 

@@ -17,13 +17,13 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/from_model.h"
+#include "export/ir/from_model.h"
 #include "export/hls/codegen.h"
 #include "export/hls/csim.h"
 #include "export/dataflow/fifo_sim.h"
 #include "export/dataflow/folding.h"
-#include "export/int_format.h"
-#include "export/passes.h"
+#include "export/formats/int_format.h"
+#include "export/ir/passes.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"

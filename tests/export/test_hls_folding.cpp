@@ -10,14 +10,14 @@
 
 #include <nlohmann/json.hpp>
 
-#include "export/from_model.h"
+#include "export/ir/from_model.h"
 #include "export/dataflow/fifo_sim.h"
-#include "export/hls/finn_config.h"
+#include "export/finn/folding_config.h"
 #include "export/dataflow/folding.h"
 #include "export/dataflow/layer_cost.h"
 #include "sensitivity/fpga_budget.h"
 #include "export/dataflow/units.h"
-#include "export/passes.h"
+#include "export/ir/passes.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 

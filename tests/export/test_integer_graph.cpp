@@ -9,10 +9,10 @@
 #include <set>
 #include <nlohmann/json.hpp>
 
-#include "export/from_model.h"
-#include "export/int_graph_backbone.h"
-#include "export/passes.h"
-#include "quant/exact_backbone.h"
+#include "export/ir/from_model.h"
+#include "export/engine/int_graph_runner.h"
+#include "export/ir/passes.h"
+#include "quant/exact_evaluator.h"
 #include "support/quant_models.h"
 #include "support/test_support.h"
 
@@ -135,19 +135,19 @@ TEST(IntegerGraph, PassesRefuseWhatTheyCannotLower) {
 // sorted thresholds, and every value (accumulators too) inside its datatype.
 void expect_engine_equals_model(sq::MobileURSONet& m, const sq::ModelConfig& c, const std::string& what) {
   SCOPED_TRACE(what);
-  const sq::IntGraphBackbone integer(*m);  // the fast path
-  const sq::IntGraphBackbone reference(*m, sq::IntegerPath::Reference);
+  const sq::IntGraphRunner integer(*m);  // the fast path
+  const sq::IntGraphRunner reference(*m, sq::IntegerPath::Reference);
   ASSERT_EQ(integer.path(), sq::IntegerPath::Fast);
   const auto x = pixels(3, c, 5);
   sq::CodeTrace exact_trace, fast_trace;
-  const sq::QuantTensor ref = sq::ExactBackbone(*m).codes(x, &exact_trace);
+  const sq::QuantTensor ref = sq::ExactEvaluator(*m).codes(x, &exact_trace);
   EXPECT_GT(std::get<0>(torch::_unique(ref.codes)).numel(), 3);  // many distinct codes: not a constant model
   const sq::FastIntGraphEngine float64(integer.engine().graph(), /*force_float64=*/true);
   const std::vector<std::pair<std::string, sq::QuantTensor>> runs = {
       {"fast", integer.codes(x, &fast_trace)},
       {"reference", reference.codes(x)},
       {"fast, float64 convs", {float64.run(x).to(torch::kFloat64), ref.scale}},
-      {"exact, float64 convs", sq::ExactBackbone(*m, /*force_float64=*/true).codes(x)}};
+      {"exact, float64 convs", sq::ExactEvaluator(*m, /*force_float64=*/true).codes(x)}};
   // Every quantized value, not only the output: the same names, the same codes.
   std::vector<sq::CodeDifference> per_value;
   sq::accumulate_differences(exact_trace, fast_trace, per_value);

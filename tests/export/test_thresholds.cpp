@@ -5,8 +5,8 @@
 
 #include <random>
 
-#include "export/datatype.h"
-#include "export/thresholds.h"
+#include "export/ir/datatype.h"
+#include "export/ir/thresholds.h"
 
 namespace {
 

@@ -6,9 +6,9 @@
 #include <filesystem>
 
 #include "models/ursonet.h"
-#include "quant/exact_backbone.h"
+#include "quant/exact_evaluator.h"
 #include "quant/fake_quant.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "train/checkpoint.h"
 #include "support/quant_models.h"

@@ -15,7 +15,7 @@
 #include "support/doc_examples.h"
 #include "sweep_fixture.h"
 #include "train/checkpoint.h"
-#include "util/cpu_share.h"
+#include "util/shard_registry.h"
 #include "util/cpus.h"
 #include "util/fs.h"
 
@@ -131,7 +131,7 @@ TEST(Sweep, TwoConcurrentShardsGiveTheRowsOfOneRun) {
 // halves the threads the shard takes by default; its own registration goes when it ends.
 TEST(Sweep, ShardsOnOneNodeTakeTheirShareOfTheCpus) {
   const std::string out = fresh_dir("sq_sweep_share");
-  sq::CpuShare neighbour(out + "/.cpu-share");
+  sq::ShardRegistry neighbour(out + "/.cpu-share");
   std::string args = tiny_sweep_args(out, "0,3");
   args.replace(args.find(" --threads 1"), 12, "");
   auto r = run_shell("env -u OMP_NUM_THREADS -u SLURM_CPUS_PER_TASK " + std::string(SPACEQUANT_CLI_PATH) + " " + args +

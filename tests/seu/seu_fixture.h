@@ -9,10 +9,10 @@
 #include <memory>
 #include <set>
 
-#include "export/from_model.h"
+#include "export/ir/from_model.h"
 #include "export/dataflow/folding.h"
 #include "export/dataflow/units.h"
-#include "export/passes.h"
+#include "export/ir/passes.h"
 #include "seu/design_memories.h"
 #include "seu/fault_simulator.h"
 #include "seu/pose_readout.h"

@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "models/ursonet.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 
 namespace sq::test {

@@ -13,9 +13,9 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-#include "models/torch_save.h"
+#include "io/torch_save.h"
 #include "quant/act_quantizer.h"
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"

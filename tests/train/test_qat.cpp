@@ -11,13 +11,14 @@
 #include <sstream>
 #include <nlohmann/json.hpp>
 
-#include "quant/quant_backbone.h"
+#include "quant/quant_modules.h"
 #include "quant/quantized_ursonet.h"
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
 #include "train/divergence.h"
 #include "train/quant_diagnostics.h"
+#include "train/evaluation.h"
 #include "train/trainer.h"
 #include "util/fs.h"
 

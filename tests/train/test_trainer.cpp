@@ -12,6 +12,7 @@
 #include "support/test_support.h"
 #include "support/tiny_dataset.h"
 #include "train/checkpoint.h"
+#include "train/evaluation.h"
 #include "train/trainer.h"
 #include "util/error.h"
 #include "util/fs.h"

@@ -1,6 +1,6 @@
 // Threads from the process's real CPUs (util/cpus.h), the OpenMP waiting the CLI sets by
 // re-executing itself (util/openmp_wait.h), and sweep shards dividing a node's CPUs
-// (util/cpu_share.h): the rules directly, then what `spacequant info` reports under
+// (util/shard_registry.h): the rules directly, then what `spacequant info` reports under
 // taskset, OMP_NUM_THREADS, SLURM_CPUS_PER_TASK and --threads.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -20,10 +20,10 @@
 #include <thread>
 
 #include "support/test_support.h"
-#include "util/cpu_share.h"
+#include "util/shard_registry.h"
 #include "util/cpus.h"
 #include "util/fs.h"
-#include "util/shared_cpus.h"
+#include "util/load_governor.h"
 
 namespace fs = std::filesystem;
 
@@ -189,10 +189,10 @@ TEST(OpenMpWait, TheReexecutedProcessKeepsItsArgumentsAndExitCode) {
   EXPECT_THAT(usage.output, ::testing::HasSubstr("unknown command 'no-such-command'"));
 }
 
-TEST(CpuShare, LiveNeighboursOnOverlappingCpusCountAndStaleOnesAreRemoved) {
+TEST(ShardRegistry, LiveNeighboursOnOverlappingCpusCountAndStaleOnesAreRemoved) {
   const std::string dir = (fs::temp_directory_path() / ("sq_cpu_share_" + std::to_string(::getpid()))).string();
   fs::remove_all(dir);
-  sq::CpuShare mine(dir);
+  sq::ShardRegistry mine(dir);
   EXPECT_EQ(mine.sharers(), 1);
   // A neighbour: a child process that registers and waits to be killed.
   int ready[2];
@@ -200,7 +200,7 @@ TEST(CpuShare, LiveNeighboursOnOverlappingCpusCountAndStaleOnesAreRemoved) {
   const pid_t child = ::fork();
   if (child == 0) {
     {
-      sq::CpuShare theirs(dir);
+      sq::ShardRegistry theirs(dir);
       const char ok = 1;
       (void)!::write(ready[1], &ok, 1);
       ::pause();

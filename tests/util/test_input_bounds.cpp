@@ -8,7 +8,7 @@
 #include "support/test_support.h"
 #include "util/fs.h"
 #include "util/json_number.h"
-#include "util/zip_bounds.h"
+#include "io/zip_bounds.h"
 
 namespace {
 

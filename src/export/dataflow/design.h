@@ -19,7 +19,7 @@
 
 #include "export/dataflow/fifo_sim.h"
 #include "export/dataflow/folding.h"
-#include "export/graph.h"
+#include "export/ir/graph.h"
 
 namespace sq {
 

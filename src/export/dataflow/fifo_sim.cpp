@@ -1,11 +1,8 @@
 #include "export/dataflow/fifo_sim.h"
 
-#include "export/hls/finn_config.h"
-
 #include <algorithm>
 #include <cmath>
 #include <map>
-#include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "util/error.h"
@@ -173,13 +170,6 @@ FifoSimulation simulate_fifos(const FoldingPlan& plan, int frames) {
   SQ_CHECK(!units.empty(), "FIFO simulation: the plan has no units");
   const double n_in = static_cast<double>(units.front().in_h * units.front().in_w);
   return simulate_fifos(units, frames, static_cast<double>(plan.cycles_per_frame) / n_in);
-}
-
-void add_fifo_depths(nlohmann::json& config, const FifoSimulation& sim, const FoldingPlan& plan) {
-  for (const FoldedUnit& fu : plan.units) {
-    SQ_CHECK(config.contains(fu.unit.name), "FIFO depths: the folding config has no node '" << fu.unit.name << "'");
-    config[fu.unit.name]["inFIFODepths"] = finn_in_fifo_depths(fu, sim);
-  }
 }
 
 Resources fifo_resources(const FifoSimulation& sim) {

@@ -54,10 +54,7 @@ struct FifoSimulation {
 FifoSimulation simulate_fifos(const std::vector<UnitTiming>& units, int frames, double source_period);
 FifoSimulation simulate_fifos(const FoldingPlan& plan, int frames = 3);
 
-// FIFO depths per consumer unit in the per-unit folding config ("inFIFODepths", one per
-// input, in the consumer's input words as FINN sizes them: finn_config.h) and the
-// FIFOs' memory (block RAM when deeper than 128 words, else LUTRAM) in the report.
-void add_fifo_depths(nlohmann::json& folding_config, const FifoSimulation& sim, const FoldingPlan& plan);
+// The FIFOs' memory (block RAM when deeper than 128 words, else LUTRAM) and the report.
 Resources fifo_resources(const FifoSimulation& sim);
 std::string fifo_report(const FifoSimulation& sim);
 

@@ -69,7 +69,7 @@ FoldingPlan solve_folding(const std::vector<Unit>& units, double target_fps, dou
 // The folding by spacequant unit, in FINN's attribute names (hls/folding.json):
 // {"Defaults": {}, "<layer>": {"PE", "SIMD", "ram_style", "resType"}, ...}; sliding-
 // window generators as "<conv>.swg" with their SIMD. FINN's own node names are in
-// finn_config.h's config.
+// finn/folding_config.h's config.
 nlohmann::json folding_config_json(const FoldingPlan& p);
 // A Markdown table: unit, kind, PE, SIMD, cycles, LUT, BRAM18, DSP; then the totals
 // against the board and the bottleneck.

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "export/graph.h"
+#include "export/ir/graph.h"
 
 namespace sq {
 

@@ -4,8 +4,8 @@
 #include <set>
 #include <sstream>
 
-#include "export/onnx_builder.h"
-#include "export/qonnx.h"
+#include "export/formats/onnx_builder.h"
+#include "export/formats/qonnx.h"
 #include "util/error.h"
 #include "util/fs.h"
 

@@ -1,4 +1,4 @@
-// `export --format finn`'s finn/model_streamlined.onnx: the integer graph (export/passes.h)
+// `export --format finn`'s finn/model_streamlined.onnx: the integer graph (export/ir/passes.h)
 // in the form FINN's streamlining and conv lowering would leave, so that FINN's
 // convert-to-hardware transformations take every node as it is:
 //   graph input     the input quantizer's codes, UINT8, [1, H, W, 3] (NHWC)
@@ -25,7 +25,7 @@
 
 #include <string>
 
-#include "export/graph.h"
+#include "export/ir/graph.h"
 
 namespace sq {
 

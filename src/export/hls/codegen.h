@@ -21,7 +21,7 @@
 #include <utility>
 #include <vector>
 
-#include "export/graph.h"
+#include "export/ir/graph.h"
 #include "export/dataflow/design.h"
 
 namespace sq {

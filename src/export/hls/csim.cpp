@@ -8,10 +8,10 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/code_files.h"
-#include "export/export_split.h"
-#include "export/int_graph_engine.h"
-#include "export/int_format.h"
+#include "export/engine/code_files.h"
+#include "export/engine/export_split.h"
+#include "export/engine/int_graph_engine.h"
+#include "export/formats/int_format.h"
 #include "util/error.h"
 #include "util/fs.h"
 #include "util/shell.h"

@@ -11,9 +11,9 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "export/code_files.h"
-#include "export/int_format.h"
-#include "export/int_graph_engine.h"
+#include "export/engine/code_files.h"
+#include "export/formats/int_format.h"
+#include "export/engine/int_graph_engine.h"
 #include "export/rtl/codegen.h"
 #include "util/checksum.h"
 #include "util/error.h"
