@@ -1,10 +1,13 @@
 // spacequant import: a PyTorch state dict (torchvision MobileNetV2 backbone or a whole
-// Mobile-URSONet) to a spacequant checkpoint.
+// Mobile-URSONet) to a spacequant checkpoint, or a QONNX graph (Brevitas' export_qonnx,
+// spacequant's own export) to a quantized one (import/qonnx_import.h).
+#include <chrono>
 #include <cxxopts.hpp>
 #include <iostream>
 
 #include "commands.h"
 #include "data/preprocess.h"
+#include "import/qonnx_import.h"
 #include "models/state_dict.h"
 #include "models/ursonet.h"
 #include "models/weight_import.h"
@@ -19,9 +22,16 @@ int import_weights(int argc, char** argv) {
   cxxopts::Options opts("spacequant import",
                         "Convert a torch.save state dict into a spacequant checkpoint: torchvision "
                         "mobilenet_v2 (features.*; classifier.* ignored; heads stay at their "
-                        "initialization) or a whole Mobile-URSONet (features.*, pos.*, ori.*).");
+                        "initialization) or a whole Mobile-URSONet (features.*, pos.*, ori.*); or a QONNX "
+                        "graph of a quantized Mobile-URSONet (Brevitas' export_qonnx, spacequant's own export) "
+                        "into a quantized checkpoint (docs/import.md).");
   opts.add_options()
       ("torch", "input FILE.pt written by torch.save", cxxopts::value<std::string>())
+      ("qonnx", "input MODEL.onnx: a QONNX graph of a quantized Mobile-URSONet (docs/import.md)",
+       cxxopts::value<std::string>())
+      ("heads", "--qonnx without heads in the graph: take the position / orientation heads of this checkpoint",
+       cxxopts::value<std::string>())
+      ("backbone-only", "--qonnx without heads anywhere: keep them at their initialization (integer backends only)")
       ("out", "output checkpoint", cxxopts::value<std::string>())
       ("ori-bins", "orientation bins per axis (default: from ori.1.weight, else 16)",
        cxxopts::value<int>())
@@ -37,13 +47,31 @@ int import_weights(int argc, char** argv) {
     std::cout << opts.help() << "\n";
     return 0;
   }
-  SQ_CHECK(args.count("torch"), "--torch FILE.pt is required");
+  SQ_CHECK(args.count("torch") + args.count("qonnx") == 1, "one of --torch FILE.pt or --qonnx MODEL.onnx is required");
   SQ_CHECK(args.count("out"), "--out CKPT is required");
   set_threads(args["threads"].as<int>());
-  const std::string in = args["torch"].as<std::string>();
   const std::string out = args["out"].as<std::string>();
   SQ_CHECK(args.count("force") || !file_exists(out),
            "output '" << out << "' already exists; pass --force to overwrite");
+  if (args.count("qonnx")) {
+    for (const char* flag : {"ori-bins", "width-mult", "image-size", "partial"})
+      SQ_CHECK(!args.count(flag), "--" << flag << " is for --torch; a QONNX graph gives its own");
+    QonnxImportOptions o;
+    if (args.count("heads")) o.heads = args["heads"].as<std::string>();
+    o.allow_missing_heads = args.count("backbone-only") > 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::string in = args["qonnx"].as<std::string>();
+    QonnxImport imported = import_qonnx(in, o);
+    save_checkpoint(out, imported.model, imported.meta);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    for (const auto& note : imported.notes) std::cout << "note: " << note << "\n";
+    const ModelConfig& c = imported.meta.model;
+    std::cout << "wrote '" << out << "' from '" << in << "' (width " << c.width_mult << ", " << c.ori_bins
+              << " ori bins, " << c.image_h << "x" << c.image_w << ", quantized) in " << seconds << " s\n";
+    return 0;
+  }
+  SQ_CHECK(!args.count("heads") && !args.count("backbone-only"), "--heads and --backbone-only are for --qonnx");
+  const std::string in = args["torch"].as<std::string>();
 
   const StateDict sd = read_torch_state_dict(in);
 

@@ -281,8 +281,10 @@ torch::Tensor binarize_per_channel(const torch::Tensor& w, const torch::Tensor& 
 }
 
 torch::Tensor scale_gradient(const torch::Tensor& scale, double g) {
+  // scale + (scaled - scaled): the value is the scale itself, bit for bit (a scale read
+  // from a checkpoint or a QONNX graph quantizes as written), the gradient g times its own.
   const auto scaled = scale * g;
-  return (scale - scaled).detach() + scaled;
+  return scale.detach() + (scaled - scaled.detach());
 }
 
 double percentile(const torch::Tensor& x, double pct) {

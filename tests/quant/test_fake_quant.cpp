@@ -90,6 +90,8 @@ TEST(WeightQuantizer, StraightThroughAndLearnedScaleGradient) {
       EXPECT_GT(s.grad().abs().sum().item<double>(), 0);
       // Initialized from the stats on first use.
       EXPECT_TRUE(torch::allclose(s.detach(), std::get<0>(w.detach().abs().flatten(1).max(1)) / 3));
+      // The scale the weights are quantized with is the parameter, bit for bit.
+      EXPECT_TRUE(torch::equal(q->scale(w).detach(), s.detach()));
     }
   }
 }
