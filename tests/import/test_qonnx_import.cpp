@@ -231,6 +231,15 @@ onnx::TensorProto* find_init(onnx::ModelProto& m, const std::string& name) {
   return nullptr;
 }
 
+// A float tensor made one value.
+void set_scalar(onnx::TensorProto* t, float v) {
+  ASSERT_NE(t, nullptr);
+  t->clear_dims();
+  t->clear_raw_data();
+  t->clear_float_data();
+  t->add_float_data(v);
+}
+
 TEST(QonnxImport, EveryRefusalNamesTheNodeAndWhatIsAllowed) {
   at::set_num_threads(1);
   const std::string dir = fresh("refusals");
@@ -265,11 +274,7 @@ TEST(QonnxImport, EveryRefusalNamesTheNodeAndWhatIsAllowed) {
   {  // an asymmetric zero point
     onnx::ModelProto m = base;
     onnx::NodeProto* q = find_node(m, "Quant", 2);
-    onnx::TensorProto* zp = find_init(m, q->input(2));
-    ASSERT_NE(zp, nullptr);
-    zp->clear_raw_data();
-    zp->clear_float_data();
-    zp->add_float_data(3.0f);
+    set_scalar(find_init(m, q->input(2)), 3.0f);
     const std::string e = import_error(m, dir);
     EXPECT_NE(e.find("zero point 3"), std::string::npos) << e;
   }
@@ -304,9 +309,7 @@ TEST(QonnxImport, EveryRefusalNamesTheNodeAndWhatIsAllowed) {
     onnx::TensorProto* other = m.mutable_graph()->add_initializer();
     *other = *find_init(m, q->input(1));
     other->set_name("other_scale");
-    other->clear_raw_data();
-    other->clear_float_data();
-    other->add_float_data(0.37f);
+    set_scalar(other, 0.37f);
     q->set_input(1, "other_scale");
     const std::string e = import_error(m, dir);
     EXPECT_NE(e.find("are quantized differently"), std::string::npos) << e;
@@ -314,11 +317,7 @@ TEST(QonnxImport, EveryRefusalNamesTheNodeAndWhatIsAllowed) {
   }
   {  // two residual-path quantizers with different bit widths
     onnx::ModelProto m = base;
-    onnx::TensorProto* bits = find_init(m, "features.2.shared_quant.bitwidth");
-    ASSERT_NE(bits, nullptr);
-    bits->clear_raw_data();
-    bits->clear_float_data();
-    bits->add_float_data(6.0f);
+    set_scalar(find_init(m, "features.2.shared_quant.bitwidth"), 6.0f);
     const std::string e = import_error(m, dir);
     EXPECT_NE(e.find("the residual path's quantizers"), std::string::npos) << e;
   }
