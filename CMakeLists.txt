@@ -71,7 +71,8 @@ target_compile_options(sq_deps INTERFACE -Wall -Wno-unused-parameter)
 # libtorch headers dominate compile time: <torch/torch.h> is precompiled once, here, and
 # reused by every target (for the sources that include libtorch:
 # cmake/precompiled_torch.cmake).
-file(WRITE ${PROJECT_BINARY_DIR}/generated/torch_pch.cpp "// owns the precompiled <torch/torch.h>\n")
+# (file(CONFIGURE) writes it only when its content changes: no rebuild on every configure.)
+file(CONFIGURE OUTPUT ${PROJECT_BINARY_DIR}/generated/torch_pch.cpp CONTENT "// owns the precompiled <torch/torch.h>\n")
 add_library(sq_torch_pch STATIC ${PROJECT_BINARY_DIR}/generated/torch_pch.cpp)
 target_link_libraries(sq_torch_pch PUBLIC sq_deps)
 target_precompile_headers(sq_torch_pch PRIVATE <torch/torch.h>)
