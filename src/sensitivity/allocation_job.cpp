@@ -13,13 +13,16 @@ namespace sq {
 
 namespace {
 
+// printf into a string of whatever length it needs.
 __attribute__((format(printf, 1, 2))) std::string format(const char* fmt, ...) {
-  char buffer[512];
-  va_list args;
+  va_list args, again;
   va_start(args, fmt);
-  std::vsnprintf(buffer, sizeof buffer, fmt, args);
+  va_copy(again, args);
+  std::string out(static_cast<size_t>(std::max(0, std::vsnprintf(nullptr, 0, fmt, args))), '\0');
+  std::vsnprintf(out.data(), out.size() + 1, fmt, again);
+  va_end(again);
   va_end(args);
-  return buffer;
+  return out;
 }
 
 // The sweep's model (its width from the rows' parameter counts); a given width must agree.

@@ -358,6 +358,67 @@ TEST(QonnxImport, EveryRefusalNamesTheNodeAndWhatIsAllowed) {
     const std::string e = import_error(base, dir, o);
     EXPECT_NE(e.find("--heads and --backbone-only are for a graph without them"), std::string::npos) << e;
   }
+  {  // a batch norm in training mode
+    onnx::ModelProto m = base;
+    onnx::NodeProto* bn = find_node(m, "BatchNormalization", 2);
+    auto* a = bn->add_attribute();
+    a->set_name("training_mode");
+    a->set_type(onnx::AttributeProto::INT);
+    a->set_i(1);
+    const std::string e = import_error(m, dir);
+    EXPECT_NE(e.find("BatchNormalization '" + bn->name() + "': a training-mode batch norm"), std::string::npos) << e;
+  }
+  {  // a double scale that float32 cannot hold
+    onnx::ModelProto m = base;
+    onnx::TensorProto* s = find_init(m, find_node(m, "Quant", 2)->input(1));
+    ASSERT_NE(s, nullptr);
+    s->clear_raw_data();
+    s->clear_float_data();
+    s->set_data_type(onnx::TensorProto::DOUBLE);
+    s->add_double_data(0.1);
+    const std::string e = import_error(m, dir);
+    EXPECT_NE(e.find("which float32 (spacequant's parameters) cannot hold exactly"), std::string::npos) << e;
+  }
+  {  // a conv bias before a batch norm: taken where running_mean - bias is exact, else refused
+    onnx::ModelProto m = base;
+    onnx::NodeProto* conv = find_node(m, "Conv", 3);
+    onnx::TensorProto* w = find_init(m, conv->name() + ".weight");
+    ASSERT_NE(w, nullptr);
+    onnx::TensorProto* bias = m.mutable_graph()->add_initializer();
+    bias->set_name("conv_bias");
+    bias->set_data_type(onnx::TensorProto::FLOAT);
+    bias->add_dims(w->dims(0));
+    for (int64_t i = 0; i < w->dims(0); ++i) bias->add_float_data(0.0f);
+    conv->add_input("conv_bias");
+    std::string bytes;
+    m.SerializeToString(&bytes);
+    sq::write_file_atomic(dir + "/zero_bias.onnx", bytes);
+    EXPECT_NO_THROW(sq::import_qonnx(dir + "/zero_bias.onnx"));
+    for (int64_t i = 0; i < w->dims(0); ++i) bias->set_float_data(static_cast<int>(i), 0.1f);
+    const std::string e = import_error(m, dir);
+    EXPECT_NE(e.find("Conv '" + conv->name() + "' has a bias before"), std::string::npos) << e;
+  }
+  {  // the heads' Flatten as a Reshape: a row of features per image, else refused
+    onnx::ModelProto m = base;
+    onnx::NodeProto* flat = find_node(m, "Flatten", 0);
+    ASSERT_NE(flat, nullptr);
+    flat->set_op_type("Reshape");
+    flat->clear_attribute();
+    onnx::TensorProto* shape = m.mutable_graph()->add_initializer();
+    shape->set_name("rows");
+    shape->set_data_type(onnx::TensorProto::INT64);
+    shape->add_dims(2);
+    shape->add_int64_data(-1);
+    shape->add_int64_data(1280);
+    flat->add_input("rows");
+    std::string bytes;
+    m.SerializeToString(&bytes);
+    sq::write_file_atomic(dir + "/reshape.onnx", bytes);
+    EXPECT_NO_THROW(sq::import_qonnx(dir + "/reshape.onnx"));
+    shape->set_int64_data(1, 640);
+    const std::string e = import_error(m, dir);
+    EXPECT_NE(e.find("Reshape '" + flat->name() + "' makes rows of 640 features"), std::string::npos) << e;
+  }
   {  // an extra op hanging off the graph
     onnx::ModelProto m = base;
     onnx::NodeProto* extra = m.mutable_graph()->add_node();
